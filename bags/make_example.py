@@ -33,7 +33,7 @@ def main(argv: list[str]) -> int:
         os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
     )
     graph = subprocess.Popen(
-        [sys.executable, "-m", "flexhinge_control.bringup"], env=env, start_new_session=True
+        [sys.executable, "-m", "flexhinge_bringup.bringup"], env=env, start_new_session=True
     )
     try:
         time.sleep(2.0)

@@ -42,7 +42,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
 from msg_schemas import topics
-from msg_schemas.runtime import spin_until_shutdown
+from flexhinge_runtime.node_runtime import spin_until_shutdown
 
 
 @dataclass
@@ -115,7 +115,7 @@ def measure(
     cmd = [
         sys.executable,
         "-m",
-        "flexhinge_control.bringup",
+        "flexhinge_bringup.bringup",
         "--mode",
         mode,
         "--executor",

@@ -39,10 +39,10 @@ import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
-from flexhinge_control.bringup import NODES, default_params_file, make_nodes
+from flexhinge_bringup.bringup import NODES, default_params_file, make_nodes
 from flexhinge_ident.bag_reader import BagReader
 from flexhinge_ident.recorder_node import LOOP_TOPICS, RecorderNode, step_of
-from msg_schemas.runtime import make_executor
+from flexhinge_runtime.node_runtime import make_executor
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -4,7 +4,7 @@ A damper node (one per leafspring) declares exactly :data:`DAMPER_SPECS`.
 Requests are validated with :func:`validate` (a complete set, missing names
 take defaults) or :func:`merge` (a partial update validated as a whole: all
 changes apply or none), both returning an immutable :class:`DamperSettings`
-or raising :class:`~flexhinge_control.params.ParameterError` whose message
+or raising :class:`~flexhinge_runtime.params.ParameterError` whose message
 names the parameter and the allowed range.
 
 Ranges, and why:
@@ -57,7 +57,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from flexhinge_control.params import (
+from flexhinge_runtime.params import (
     ParameterError,
     ParamSpec,
     check_sample_rate,

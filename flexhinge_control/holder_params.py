@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from flexhinge_control.params import ParamSpec, spec_table
+from flexhinge_runtime.params import ParamSpec, spec_table
 
 # Thesis: the holders were designed for 5 Hz (nominal stage) and 15 Hz (shaker) crossover.
 # Limits: the shaker's AVM30-15 voice coil gives 4.63 N continuous (thesis appendix A) and has a

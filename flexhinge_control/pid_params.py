@@ -1,7 +1,7 @@
 """The one declaration of the PID stage-holder parameters, and their validation.
 
 Same mechanism as :mod:`flexhinge_control.damper_params` (both use
-:mod:`flexhinge_control.params`).  The parameters are those of the runtime
+:mod:`flexhinge_runtime.params`).  The parameters are those of the runtime
 controller
 
 ``C(s) = kp (1 + wi / s) (1 + s / wz) / (1 + s / wp) wr^2 / (s^2 + 2 zr wr s + wr^2)``
@@ -27,7 +27,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from flexhinge_control.params import (
+from flexhinge_runtime.params import (
     ParameterError,
     ParamSpec,
     check_sample_rate,

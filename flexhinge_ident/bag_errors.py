@@ -21,7 +21,7 @@ class BagError(ValueError):
     -----
     ``str(err)`` is ``"<path>: <problem>"``: the bag commands print exactly that, one line, with
     no traceback.  It is a `ValueError`, so a node that cannot open its bag at start-up ends
-    with that one line too (`msg_schemas.runtime.spin_nodes`).
+    with that one line too (`flexhinge_runtime.node_runtime.spin_nodes`).
     """
 
     def __init__(self, path: str | Path, problem: str) -> None:

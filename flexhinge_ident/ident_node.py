@@ -48,7 +48,7 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import String
 
-from flexhinge_control.ros_params import ParameterBinding
+from flexhinge_runtime.ros_params import ParameterBinding
 from flexhinge_ident import ident_topics
 from flexhinge_ident.bag_writer import BagWriter
 from flexhinge_ident.chirp import EXCITATION_FIELDS, ChirpError
@@ -63,7 +63,7 @@ from flexhinge_ident.params import (
 from flexhinge_ident.recorder_node import BagRecorder, default_bag_name
 from msg_schemas import topics
 from msg_schemas.codec import LoopCodec
-from msg_schemas.runtime import raw_publisher, spin_nodes
+from flexhinge_runtime.node_runtime import raw_publisher, spin_nodes
 
 __all__ = ["IdentNode", "main"]
 

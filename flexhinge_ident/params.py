@@ -1,7 +1,7 @@
 """The one declaration of the parameters of the recorder, replay and identification nodes.
 
-Pure Python (no rclpy): `flexhinge_control.params.ParamSpec` lists and their validators, which
-`flexhinge_control.ros_params.ParameterBinding` declares on the nodes.  The identification
+Pure Python (no rclpy): `flexhinge_runtime.params.ParamSpec` lists and their validators, which
+`flexhinge_runtime.ros_params.ParameterBinding` declares on the nodes.  The identification
 validator also builds the `ChirpSpec`, so an invalid chirp is rejected at start-up with the same
 clear message as any other parameter.
 """
@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from flexhinge_control.params import ParameterError, ParamSpec, spec_table
+from flexhinge_runtime.params import ParameterError, ParamSpec, spec_table
 from flexhinge_ident.chirp import (
     AVM30_15_FORCE_CONSTANT_N_PER_A,
     INPUTS,

@@ -14,7 +14,14 @@ from ament_index_python.packages import (
 )
 
 ROOT = Path(__file__).resolve().parent.parent
-NODE_PACKAGES = ("flexhinge_plant", "flexhinge_control", "flexhinge_ident", "flexhinge_tuning")
+NODE_PACKAGES = (
+    "flexhinge_runtime",
+    "flexhinge_plant",
+    "flexhinge_control",
+    "flexhinge_ident",
+    "flexhinge_tuning",
+    "flexhinge_bringup",
+)
 
 
 def _console_scripts() -> dict[str, str]:

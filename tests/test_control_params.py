@@ -11,7 +11,7 @@ import pytest
 
 from flexhinge_control import damper_params, pid_params
 from flexhinge_control.damper_params import DAMPER_SPECS, DamperSettings
-from flexhinge_control.params import (
+from flexhinge_runtime.params import (
     ParameterError,
     ParamSpec,
     merge_against,

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from flexhinge_ident.experiment import run_experiment
+from flexhinge_bringup.experiment import run_experiment
 
 RIG_PARASITIC_HZ = {"0": 56.4, "2.8": 45.6, "5.7": 36.7, "8.5": 30.1}
 
@@ -42,7 +42,7 @@ def test_experiment_identifies_tunes_applies_and_reports(tmp_path):
 def test_frfs_from_the_example_bag_and_clear_errors_for_bags_that_lack_topics(tmp_path):
     from pathlib import Path
 
-    from flexhinge_ident.experiment import frf_at_each_deflection, read_ident_bag
+    from flexhinge_bringup.experiment import frf_at_each_deflection, read_ident_bag
     from flexhinge_tuning.errors import TuningInputError
 
     example = Path(__file__).resolve().parent.parent / "bags" / "example_ident"

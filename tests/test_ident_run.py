@@ -23,7 +23,7 @@ from rig_harness import ComposedRig
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from flexhinge_control.param_cli import ParamClient
+from flexhinge_runtime.param_cli import ParamClient
 from flexhinge_ident.chirp import ChirpSpec, kept_periods
 from flexhinge_ident.ident_node import IdentNode
 
@@ -86,7 +86,7 @@ def _response_over_noise(segments: list[tuple[int, int]], series: dict, column: 
 def test_four_deflection_run_in_lockstep_completes_unattended_with_a_complete_bag(tmp_path):
     bag = tmp_path / "ident_F"
     graph = subprocess.Popen(
-        [sys.executable, "-m", "flexhinge_control.bringup"],
+        [sys.executable, "-m", "flexhinge_bringup.bringup"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=_env(),

@@ -12,7 +12,7 @@ import yaml
 from rig_harness import ComposedRig
 
 from flexhinge_control.damper_params import DAMPER_SPECS
-from flexhinge_control.param_cli import ParamClient
+from flexhinge_runtime.param_cli import ParamClient
 
 NODE = "/damper_a"
 
@@ -148,7 +148,7 @@ def test_hundreds_of_random_requests_leave_the_graph_running_and_consistent(runn
 def test_the_param_command_line(running_rig, tmp_path):
     def cli(*args: str) -> subprocess.CompletedProcess:
         return subprocess.run(
-            [sys.executable, "-m", "flexhinge_control.param_cli", *args],
+            [sys.executable, "-m", "flexhinge_runtime.param_cli", *args],
             capture_output=True,
             text=True,
             timeout=60,

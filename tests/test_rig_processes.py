@@ -18,8 +18,8 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rig_harness import ComposedRig
 
-from flexhinge_control.bringup import default_params_file, node_command
-from flexhinge_control.param_cli import ParamClient
+from flexhinge_bringup.bringup import default_params_file, node_command
+from flexhinge_runtime.param_cli import ParamClient
 from msg_schemas import topics
 from msg_schemas.codec import LoopCodec
 
@@ -71,7 +71,7 @@ def test_multiprocess_bring_up_holds_deflections_and_stops_cleanly():
         [
             sys.executable,
             "-m",
-            "flexhinge_control.bringup",
+            "flexhinge_bringup.bringup",
             "--mode",
             "multiprocess",
             "--ros-args",
@@ -220,7 +220,7 @@ def test_bad_start_up_parameters_stop_a_node_with_one_clear_line():
 def test_nodes_stay_on_this_host_by_default(monkeypatch):
     monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
     code = (
-        "import os\nfrom msg_schemas.runtime import spin_nodes\n"
+        "import os\nfrom flexhinge_runtime.node_runtime import spin_nodes\n"
         "def make(context):\n"
         "    print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'], context.ok())\n"
         "    raise ValueError('stop here')\n"

@@ -139,8 +139,8 @@ class RigSession:
         import rclpy
         from rclpy.context import Context
 
-        from flexhinge_control.bringup import NODES, default_params_file, make_nodes
-        from msg_schemas.runtime import make_executor
+        from flexhinge_bringup.bringup import NODES, default_params_file, make_nodes
+        from flexhinge_runtime.node_runtime import make_executor
 
         self.context = Context()
         args = [

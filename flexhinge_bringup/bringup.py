@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
-from msg_schemas.runtime import EXECUTOR_ENV, EXECUTORS, spin_nodes
+from flexhinge_runtime.node_runtime import EXECUTOR_ENV, EXECUTORS, spin_nodes
 
 #: node name -> "module:function" of its entry point
 NODES = {
@@ -36,8 +36,8 @@ NODES = {
 
 
 def default_params_file() -> Path:
-    """The shipped default params file (``flexhinge_control/config/rig.yaml``)."""
-    return Path(str(resources.files("flexhinge_control") / "config" / "rig.yaml"))
+    """The shipped default params file (``flexhinge_bringup/config/rig.yaml``)."""
+    return Path(str(resources.files("flexhinge_bringup") / "config" / "rig.yaml"))
 
 
 def make_nodes(context, names: Sequence[str]) -> list:

@@ -18,7 +18,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from flexhinge_control.params import ParameterError, ParamSpec
+from flexhinge_runtime.params import ParameterError, ParamSpec
 
 _ROS_TYPE = {
     "double": ParameterType.PARAMETER_DOUBLE,
