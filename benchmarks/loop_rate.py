@@ -41,8 +41,8 @@ from flexhinge_msgs.msg import LoopStatistics
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
-from msg_schemas import topics
 from flexhinge_runtime.node_runtime import spin_until_shutdown
+from msg_schemas import topics
 
 
 @dataclass

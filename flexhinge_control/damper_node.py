@@ -19,8 +19,8 @@ from rclpy.context import Context
 from flexhinge_control import damper_params
 from flexhinge_control.damper import Damper
 from flexhinge_control.loop_node import LoopControllerNode
-from msg_schemas import topics
 from flexhinge_runtime.node_runtime import spin_nodes
+from msg_schemas import topics
 
 LEAFSPRINGS = {
     # leafspring: (sensor index in (theta, z1, z2, v1b, v2b), command topic, state topic)

@@ -57,6 +57,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from flexhinge_control.resonant import LAWS, to_normalised
 from flexhinge_runtime.params import (
     ParameterError,
     ParamSpec,
@@ -65,7 +66,6 @@ from flexhinge_runtime.params import (
     spec_table,
     validate_against,
 )
-from flexhinge_control.resonant import LAWS, to_normalised
 
 __all__ = [
     "DAMPER_SPECS",

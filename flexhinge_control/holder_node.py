@@ -26,10 +26,10 @@ from flexhinge_control.holder_params import (
     HolderDesignRequest,
 )
 from flexhinge_control.loop_node import LoopControllerNode
-from flexhinge_runtime.params import ParameterError
 from flexhinge_control.pid import PidController, PidDesign, design_pid
-from msg_schemas import topics
 from flexhinge_runtime.node_runtime import spin_nodes
+from flexhinge_runtime.params import ParameterError
+from msg_schemas import topics
 
 COMPUTATION_DELAY_SAMPLES = 1  # the rig's default: command of sample k applied from k + 1
 

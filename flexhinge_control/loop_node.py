@@ -17,11 +17,11 @@ from flexhinge_msgs.msg import SensorSample
 from rclpy.context import Context
 from rclpy.node import Node
 
+from flexhinge_runtime.node_runtime import raw_publisher
 from flexhinge_runtime.params import ParameterError, ParamSpec, spec_table
 from flexhinge_runtime.ros_params import ParameterBinding
 from msg_schemas import topics
 from msg_schemas.codec import LoopCodec
-from flexhinge_runtime.node_runtime import raw_publisher
 
 LOOP_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec(

@@ -48,7 +48,6 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import String
 
-from flexhinge_runtime.ros_params import ParameterBinding
 from flexhinge_ident import ident_topics
 from flexhinge_ident.bag_writer import BagWriter
 from flexhinge_ident.chirp import EXCITATION_FIELDS, ChirpError
@@ -61,9 +60,10 @@ from flexhinge_ident.params import (
     validate_ident,
 )
 from flexhinge_ident.recorder_node import BagRecorder, default_bag_name
+from flexhinge_runtime.node_runtime import raw_publisher, spin_nodes
+from flexhinge_runtime.ros_params import ParameterBinding
 from msg_schemas import topics
 from msg_schemas.codec import LoopCodec
-from flexhinge_runtime.node_runtime import raw_publisher, spin_nodes
 
 __all__ = ["IdentNode", "main"]
 

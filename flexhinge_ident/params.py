@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from flexhinge_runtime.params import ParameterError, ParamSpec, spec_table
 from flexhinge_ident.chirp import (
     AVM30_15_FORCE_CONSTANT_N_PER_A,
     INPUTS,
@@ -22,6 +21,7 @@ from flexhinge_ident.chirp import (
     ChirpSpec,
     coil_force_n,
 )
+from flexhinge_runtime.params import ParameterError, ParamSpec, spec_table
 
 __all__ = [
     "IDENT_SPECS",

@@ -29,7 +29,6 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from flexhinge_runtime.ros_params import ParameterBinding
 from flexhinge_ident import ident_topics
 from flexhinge_ident.bag_writer import BagWriter
 from flexhinge_ident.params import (
@@ -39,8 +38,9 @@ from flexhinge_ident.params import (
     validate_recorder,
 )
 from flexhinge_ident.ros_qos import qos_to_record
-from msg_schemas import topics
 from flexhinge_runtime.node_runtime import spin_nodes
+from flexhinge_runtime.ros_params import ParameterBinding
+from msg_schemas import topics
 
 __all__ = ["BagRecorder", "RecorderNode", "default_bag_name", "known_topics", "main"]
 

@@ -23,14 +23,14 @@ from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.node import Node
 
-from flexhinge_runtime.params import ParameterError
-from flexhinge_runtime.ros_params import ParameterBinding
 from flexhinge_ident.bag_errors import BagError
 from flexhinge_ident.bag_reader import BagReader
 from flexhinge_ident.params import REPLAY_READ_ONLY, REPLAY_SPECS, ReplaySettings, validate_replay
 from flexhinge_ident.ros_qos import qos_from_record
-from msg_schemas import topics
 from flexhinge_runtime.node_runtime import spin_nodes
+from flexhinge_runtime.params import ParameterError
+from flexhinge_runtime.ros_params import ParameterBinding
+from msg_schemas import topics
 
 __all__ = ["ReplayNode", "main"]
 

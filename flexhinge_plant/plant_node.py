@@ -43,15 +43,15 @@ from rclpy.context import Context
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from flexhinge_runtime.ros_params import ParameterBinding
 from flexhinge_plant import plant_params
 from flexhinge_plant.lockstep import GateEvent, LockstepGate
 from flexhinge_plant.loop_timing import window_stats
 from flexhinge_plant.plant_model import load_model
 from flexhinge_plant.sampled_rig import SampledRig
+from flexhinge_runtime.node_runtime import raw_publisher, spin_nodes, subscription_counter
+from flexhinge_runtime.ros_params import ParameterBinding
 from msg_schemas import topics
 from msg_schemas.codec import LoopCodec
-from flexhinge_runtime.node_runtime import raw_publisher, spin_nodes, subscription_counter
 
 # channel -> (topic, index of the first plant input it drives)
 COMMAND_TOPICS = {

@@ -13,9 +13,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from flexhinge_runtime.params import ParameterError, ParamSpec, spec_table
 from flexhinge_plant.lockstep import CHANNELS
 from flexhinge_plant.sampled_rig import RIG_SETTING_LIMITS, RigSettings, RigSettingsError
+from flexhinge_runtime.params import ParameterError, ParamSpec, spec_table
 
 _RIG_DEFAULTS = RigSettings()
 

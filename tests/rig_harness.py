@@ -22,9 +22,9 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from flexhinge_bringup.bringup import NODES, default_params_file, make_nodes
+from flexhinge_runtime.node_runtime import make_executor, spin_until_shutdown
 from msg_schemas import topics
 from msg_schemas.codec import LoopCodec
-from flexhinge_runtime.node_runtime import make_executor, spin_until_shutdown
 
 RECORD_DEPTH = 10_000
 

@@ -11,13 +11,13 @@ import pytest
 
 from flexhinge_control import damper_params, pid_params
 from flexhinge_control.damper_params import DAMPER_SPECS, DamperSettings
+from flexhinge_control.pid_params import PID_SPECS
 from flexhinge_runtime.params import (
     ParameterError,
     ParamSpec,
     merge_against,
     validate_against,
 )
-from flexhinge_control.pid_params import PID_SPECS
 
 FS = 2000.0
 GM, FPAR = 3.2, 41.0

@@ -23,9 +23,9 @@ from rig_harness import ComposedRig
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from flexhinge_runtime.param_cli import ParamClient
 from flexhinge_ident.chirp import ChirpSpec, kept_periods
 from flexhinge_ident.ident_node import IdentNode
+from flexhinge_runtime.param_cli import ParamClient
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFLECTIONS = (0.0, 2.8, 5.7, 8.5)
