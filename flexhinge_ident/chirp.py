@@ -6,7 +6,7 @@ plant and are not meant for estimation; every later period is a steady-state rec
 period of the excitation, so an FRF estimate with segment length = period has no leakage.  At
 2 kHz, periodic chirps with one period dropped gave ~1.5-2 % FRF error and coherence >= 0.998 on
 this rig, where one long log sweep with plain Welch gave ~10 % and coherence down to 0.73
-(DESIGN.md, section 7).
+(docs/architecture.md, "Identification").
 
 So that the periodic signal is also *continuous* (no step at a period boundary), the phase at the
 end of a period is a whole number of cycles: ``f1`` is raised by less than one cycle per period

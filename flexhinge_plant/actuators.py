@@ -2,7 +2,7 @@
 
 Each plant input passes through ``H(s) = lowpass(s) * pade(s)`` before it reaches the structure.
 Without some actuator-channel lag, the gain margin of an RFC loop on a collocated piezo pair is
-infinite (DESIGN.md section 8), so the calibrations carry it explicitly.
+infinite (docs/architecture.md, "Tuning"), so the calibrations carry it explicitly.
 """
 
 from __future__ import annotations

@@ -6,7 +6,8 @@ The loop of the thesis (figure 5): identical damping laws on leafsprings A and B
 The performance channel is F -> z1.  Only the 3x3 sub-plant ``[F, V1a, V2a] -> [z1, V1b, V2b]``
 matters; it is put in a well-conditioned real modal realisation (2x2 blocks per mode, each mode
 scaled so that its input and output gains have equal norms), which is what makes the
-Lyapunov / eigenvalue routes accurate on this lightly damped model (DESIGN.md section 8).
+Lyapunov / eigenvalue routes accurate on this lightly damped model (docs/architecture.md,
+"Tuning").
 
 Everything here is vectorised over grid points ``P``:
 

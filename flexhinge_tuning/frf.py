@@ -6,9 +6,9 @@ sample rate and how the excitation was made.  Two estimators:
 * **Periodic excitation** (:class:`PeriodicExcitation`, e.g. a periodic chirp): segment length =
   one period, rectangular window, no overlap, no detrending, the first ``drop_periods`` periods
   dropped (transient), the rest averaged.  For a periodic input in steady state every DFT bin is
-  leakage free, so H1 is exact up to noise (DESIGN.md section 7: ~1.5-2 % error, coherence
-  >= 0.998 at 2 kHz on the emulated rig).  Frequencies: the bins ``k fs / P`` inside
-  ``[f_lo_hz, f_hi_hz]`` that carry input power.
+  leakage free, so H1 is exact up to noise (docs/architecture.md, "Identification": ~1.5-2 %
+  error, coherence >= 0.998 at 2 kHz on the emulated rig, damped loops).  Frequencies: the bins
+  ``k fs / P`` inside ``[f_lo_hz, f_hi_hz]`` that carry input power.
 * **Non-periodic excitation** (:class:`WelchExcitation`): Welch averaging with a (Hann) window
   and overlap.
 

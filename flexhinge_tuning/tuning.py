@@ -1,6 +1,6 @@
 """The thesis' tuning method for the PPF / RFC dampers, made precise (pure numerics, no rclpy).
 
-Method (thesis section "Optimal parameter tuning", DESIGN.md section 8):
+Method (thesis section "Optimal parameter tuning", docs/architecture.md, "Tuning"):
 
 * **Loop.** Identical laws on leafsprings A and B (``V1a = C_s V1b``, ``V2a = C_s V2b``, signs as
   in :mod:`flexhinge_control.resonant`); performance channel F -> z1 with both dampers closed.
@@ -270,7 +270,7 @@ class ModelSource:
                 raise TuningInputError(
                     f"the leafspring-A gain margin for {law.upper()} at {deg:g} deg is "
                     f"{gm.value}: K/gm is undefined (an RFC loop needs actuator-channel lag in "
-                    "the model, DESIGN.md section 8); pass gm explicitly"
+                    "the model, docs/architecture.md, Tuning); pass gm explicitly"
                 )
             self._props[key] = PlantProperties(deg, fpar, gm)
         return self._props[key]

@@ -5,7 +5,7 @@ Independent of the fitting script (tools/calibrate_fit.py): everything here goes
 python-control on ``DeflectionModel.state_space()`` (poles, frequency responses, feedback,
 sampling), except the H2 norm, which is computed by a Lyapunov equation on the closed loop and
 cross-checked by integrating |H(jw)|^2 (python-control's ``norm`` is unreliable for such lightly
-damped loops, DESIGN.md section 8).
+damped loops, docs/architecture.md, "Tuning").
 
 Per tabulated deflection it prints: the parasitic frequency (from the poles), the F->z1 peak, and
 for PPF (positive feedback, K = 0.51 gm, zeta_c = 0.12, omega_c = 1.30 omega_par) and RFC
