@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-__all__ = ["DEFLECTIONS_DEG", "TABLE_1", "TABLE_2", "TABLE_4", "TABLE_5"]
+__all__ = [
+    "BASES",
+    "CALIBRATION_TARGETS",
+    "DEFLECTIONS_DEG",
+    "TABLE_1",
+    "TABLE_2",
+    "TABLE_4",
+    "TABLE_5",
+    "basis",
+]
 
 DEFLECTIONS_DEG: tuple[float, ...] = (2.8, 5.7, 8.5)
 """Deflections of the thesis' grid searches."""
@@ -80,3 +89,46 @@ TABLE_5: dict[float, dict[str, float]] = {
     8.5: {"omega_par_hz": 30.1, "open_loop_db": -85.2, "peak_reduction_db": 16.8},
 }
 """Measured effects of the optimally tuned PPF on the rig."""
+
+CALIBRATION_TARGETS: dict[str, frozenset[tuple[str, str, str]]] = {
+    "model": frozenset(
+        {("table_2", law, q) for law in ("ppf", "rfc") for q in ("omega_par_hz", "open_loop_db")}
+        | {("table_2", "ppf", "h2_reduction_pct"), ("table_2", "ppf", "peak_reduction_db")}
+    ),
+    "rig": frozenset(
+        {("table_5", "ppf", q) for q in ("omega_par_hz", "open_loop_db", "peak_reduction_db")}
+    ),
+}
+"""The thesis figures each shipped calibration was fitted to (``tools/calibrate_fit.py``).
+
+Keyed by calibration; each entry is ``(table, law, quantity)``. ``model`` was fitted so that its
+parasitic frequencies and open-loop F -> z1 peaks are Table 2's and PPF at the Table 1 point gives
+Table 2's peak and H2 reductions; ``rig`` so that its frequencies and peaks are Table 5's and PPF at
+the Table 1 point, sampled at 2 kHz, gives Table 5's reductions. A comparison of one of these with
+the thesis shows the calibration, not agreement."""
+
+BASES = ("fitted", "predicted")
+
+
+def basis(table: str, law: str, quantity: str, calibration: str) -> str:
+    """Whether a comparison with the thesis is a calibration target or a prediction.
+
+    Parameters
+    ----------
+    table : str
+        ``"table_1"``, ``"table_2"``, ``"table_4"`` or ``"table_5"``.
+    law : str
+        The damping law of the compared row (``"ppf"``, ``"rfc"``, ...).
+    quantity : str
+        The compared figure, e.g. ``"peak_reduction_db"``.
+    calibration : str
+        The calibration the emulator's figure was obtained on (``"model"``, ``"rig"``, or the
+        name of a user's model, which was fitted to nothing of the thesis).
+
+    Returns
+    -------
+    str
+        ``"fitted"`` if the calibration was fitted to exactly this figure, else ``"predicted"``.
+    """
+    targets = CALIBRATION_TARGETS.get(calibration, frozenset())
+    return "fitted" if (table, law, quantity) in targets else "predicted"
