@@ -144,10 +144,13 @@ def test_a_killed_damper_is_detected_and_its_actuator_zeroed_while_the_rest_runs
             while "v1a" not in rig.plant.gate.lost:
                 assert time.monotonic() - killed_at < 10 * timeout_s + 5, "loss never detected"
                 time.sleep(0.01)
-            time.sleep(1.0)
+            # The rest of the graph keeps running: 500 more steps arrive (how fast is the
+            # business of benchmarks/loop_rate.py, not of this test).
             steps_after = rig.plant.step
-            time.sleep(0.5)
-            assert rig.plant.step > steps_after + 500  # the rest of the graph keeps running
+            deadline = time.monotonic() + 60
+            while rig.plant.step <= steps_after + 500:
+                assert time.monotonic() < deadline, f"the loop stopped at step {rig.plant.step}"
+                time.sleep(0.05)
         finally:
             rig.stop_background()
             if damper.poll() is None:
