@@ -187,14 +187,30 @@ def test_a_node_process_stops_cleanly_on_a_signal(sig):
         start_new_session=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
+    lines: list[str] = []
+    designed = threading.Event()
+
+    def read_output() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+            if "PID designed" in line:
+                designed.set()
+
+    reader = threading.Thread(target=read_output, daemon=True)
+    reader.start()
     try:
-        time.sleep(3.0)  # designed and spinning
+        # Signal once the node is designed and spinning (a loaded machine takes a while to
+        # import numpy/scipy; a signal during the imports would test the interpreter, not us).
+        assert designed.wait(timeout=120), "".join(lines)
+        time.sleep(0.5)
         os.killpg(proc.pid, sig) if sig == signal.SIGINT else proc.send_signal(sig)
-        output = proc.communicate(timeout=30)[0]
+        proc.wait(timeout=30)
+        reader.join(timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    output = "".join(lines)
     assert proc.returncode == 0, output
     assert "PID designed" in output and "Traceback" not in output
 
