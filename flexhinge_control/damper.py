@@ -64,13 +64,8 @@ def section_for(settings: DamperSettings) -> SecondOrderSection:
         Signed (``u = section * y``) Tustin pre-warped section; a zero section
         for law ``off``.
     """
-    return discretise(
-        settings.law,
-        settings.effective_gain,
-        settings.zeta_c,
-        settings.effective_omega_c_hz,
-        settings.sample_rate_hz,
-    )
+    gain, zeta_c, omega_c_hz = settings.effective_parameters()
+    return discretise(settings.law, gain, zeta_c, omega_c_hz, settings.sample_rate_hz)
 
 
 class _Layer:

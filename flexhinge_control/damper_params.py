@@ -57,7 +57,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from flexhinge_control.resonant import LAWS, to_normalised
+from flexhinge_control.resonant import LAWS, to_absolute, to_normalised
 from flexhinge_runtime.params import (
     ParameterError,
     ParamSpec,
@@ -215,19 +215,31 @@ class DamperSettings:
     transition_s: float
     sample_rate_hz: float
 
+    def effective_parameters(self) -> tuple[float, float, float]:
+        """Absolute ``(K, zeta_c, omega_c_hz)`` the damper runs with (V/V, -, Hz).
+
+        The normalised form is converted by
+        :func:`flexhinge_control.resonant.to_absolute` (thesis eqs. 7-9).
+        """
+        if self.parameterisation == "normalised":
+            return to_absolute(
+                self.gain_ratio,
+                self.zeta_c,
+                self.freq_ratio,
+                gm=self.gm,
+                omega_par_hz=self.omega_par_hz,
+            )
+        return self.gain, self.zeta_c, self.omega_c_hz
+
     @property
     def effective_gain(self) -> float:
         """Absolute gain ``K`` the damper runs with (V/V)."""
-        if self.parameterisation == "normalised":
-            return self.gain_ratio * self.gm
-        return self.gain
+        return self.effective_parameters()[0]
 
     @property
     def effective_omega_c_hz(self) -> float:
         """Absolute controller frequency the damper runs with (Hz)."""
-        if self.parameterisation == "normalised":
-            return self.freq_ratio * self.omega_par_hz
-        return self.omega_c_hz
+        return self.effective_parameters()[2]
 
     def as_params(self) -> dict[str, Any]:
         """Return the declared parameters as a plain dict (no ``sample_rate_hz``)."""
@@ -256,7 +268,13 @@ def _cross_check(values: dict[str, Any], sample_rate_hz: float) -> None:
                     f"{name} must be set (> 0) to run law {law!r} with normalised parameters, "
                     f"got {values[name]:g}",
                 )
-        fc = values["freq_ratio"] * values["omega_par_hz"]
+        _, _, fc = to_absolute(
+            1.0,
+            values["zeta_c"],
+            values["freq_ratio"],
+            gm=values["gm"],
+            omega_par_hz=values["omega_par_hz"],
+        )
         if fc >= nyquist:
             raise ParameterError(
                 "freq_ratio",

@@ -21,6 +21,17 @@ python-control's negative-feedback convention is ``L = -C_signed P``.  The
 laws assume the collocated piezo pair has a positive DC gain ``P(0) > 0``
 (the negative-imaginary convention under which PPF damps).
 
+This module is the one definition of the laws: their names (:data:`LAWS`,
+:data:`TUNABLE_LAWS`, :func:`check_law`), their frequency response
+(:func:`unit_response`, :func:`continuous_tf`), their realisation
+(:func:`unit_realisation`, :func:`continuous_ss`), their normalisation
+(:func:`to_absolute`, :func:`to_normalised`) and their discretisation
+(:func:`discretise`).  The damper, its parameters, the tuner's batched closed
+loop and gain margin, and the experiment all use it.  The only other
+formulations of the laws are the deliberately independent ones of the
+verification helpers (``flexhinge_tuning.crosscheck.law_tf``), which check
+the tuner against python-control.
+
 Normalised parameters (thesis eqs. 7-9) are ``gain_ratio = K / gm``,
 ``zeta_c`` and ``freq_ratio = omega_c / omega_par``, with ``gm`` the (linear,
 not dB) gain margin of the voltage-to-voltage loop the damper closes and
@@ -64,17 +75,24 @@ __all__ = [
     "DISCRETISATION_METHODS",
     "FEEDBACK_SIGN",
     "LAWS",
+    "TUNABLE_LAWS",
     "SecondOrderSection",
+    "check_law",
     "continuous_coefficients",
     "continuous_ss",
     "continuous_tf",
     "discretise",
     "to_absolute",
     "to_normalised",
+    "unit_realisation",
+    "unit_response",
 ]
 
 LAWS: tuple[str, ...] = ("off", "ppf", "rfc")
-"""Names of the damping laws."""
+"""Names of the damping laws (what a damper's ``law`` parameter accepts)."""
+
+TUNABLE_LAWS: tuple[str, ...] = ("ppf", "rfc")
+"""The laws with a controller (all but ``off``): what the tuner and the gain margin take."""
 
 FEEDBACK_SIGN: dict[str, float] = {"off": 0.0, "ppf": 1.0, "rfc": -1.0}
 """Sign folded into the signed transfer: ``u = FEEDBACK_SIGN[law] * C(s) y``."""
@@ -83,10 +101,26 @@ DISCRETISATION_METHODS: tuple[str, ...] = ("tustin_prewarp", "tustin", "zoh", "m
 """Methods :func:`discretise` knows; ``tustin_prewarp`` is the one used at run time."""
 
 
-def _check_law(law: str) -> None:
-    """Raise ``ValueError`` for an unknown law name."""
-    if law not in LAWS:
-        raise ValueError(f"law must be one of {LAWS}, got {law!r}")
+def check_law(law: str, laws: tuple[str, ...] = LAWS, error: type[ValueError] = ValueError) -> str:
+    """Return ``law`` if it is one of ``laws``, else raise ``error`` naming the allowed ones.
+
+    Parameters
+    ----------
+    law : str
+        Law name to check.
+    laws : tuple of str, optional
+        Allowed names (default :data:`LAWS`; the tuner passes :data:`TUNABLE_LAWS`).
+    error : type, optional
+        ``ValueError`` or a subclass of it (the tuner raises its ``TuningInputError``).
+
+    Returns
+    -------
+    str
+        ``law``, unchanged.
+    """
+    if law not in laws:
+        raise error(f"law must be one of {', '.join(map(repr, laws))}, got {law!r}")
+    return law
 
 
 def to_absolute(
@@ -157,6 +191,86 @@ def to_normalised(
     return gain / gm, zeta_c, omega_c_hz / omega_par_hz
 
 
+def unit_response(
+    law: str, zeta_c: np.ndarray, omega_c_rad_s: np.ndarray, w_rad_s: np.ndarray
+) -> np.ndarray:
+    """Signed unit-gain frequency response ``sigma C1(jw)`` (broadcasting all arguments).
+
+    ``C1 = C / K``: PPF ``wc^2 / (s^2 + 2 zeta_c wc s + wc^2)``, RFC
+    ``s^2 / (...)``; ``sigma = FEEDBACK_SIGN[law]``.  The law's response at
+    gain ``K`` is ``K * unit_response(...)``.  Vectorised: the tuner evaluates
+    it for whole grids of shapes at once.
+
+    Parameters
+    ----------
+    law : {'ppf', 'rfc'}
+        Damping law (one of :data:`TUNABLE_LAWS`).
+    zeta_c : array_like
+        Controller damping.
+    omega_c_rad_s : array_like
+        Controller frequency, rad/s.
+    w_rad_s : array_like
+        Frequencies, rad/s.
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex response, shape of the broadcast arguments.
+    """
+    check_law(law, TUNABLE_LAWS)
+    s = 1j * np.asarray(w_rad_s, dtype=float)
+    wc = np.asarray(omega_c_rad_s, dtype=float)
+    den = s * s + 2.0 * np.asarray(zeta_c) * wc * s + wc * wc
+    num = wc * wc if law == "ppf" else s * s
+    return FEEDBACK_SIGN[law] * num / den
+
+
+def unit_realisation(
+    law: str, zeta_c: np.ndarray, omega_c_rad_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Scaled state-space realisation of the *unsigned* unit-gain law, one per point.
+
+    States ``x1 = wc^2 y / den`` and ``x2 = s x1 / wc`` (both of the size of
+    ``y`` near ``wc``, which keeps the tuner's closed loops well conditioned).
+    PPF: ``C1 = x1``; RFC: ``s^2 / den = 1 - x1 - 2 zeta_c x2``.
+
+    Parameters
+    ----------
+    law : {'ppf', 'rfc'}
+        Damping law.
+    zeta_c, omega_c_rad_s : array_like
+        (P,) controller damping and frequency (rad/s), or scalars.
+
+    Returns
+    -------
+    ac : numpy.ndarray
+        (P, 2, 2) state matrices.
+    bc, cc : numpy.ndarray
+        (P, 2) input and output vectors.
+    dc : numpy.ndarray
+        (P,) direct terms.
+    """
+    check_law(law, TUNABLE_LAWS)
+    zeta = np.atleast_1d(np.asarray(zeta_c, dtype=float))
+    wc = np.broadcast_to(np.asarray(omega_c_rad_s, dtype=float), zeta.shape)
+    p = zeta.size
+    ac = np.zeros((p, 2, 2))
+    ac[:, 0, 1] = wc
+    ac[:, 1, 0] = -wc
+    ac[:, 1, 1] = -2.0 * zeta * wc
+    bc = np.zeros((p, 2))
+    bc[:, 1] = wc
+    cc = np.zeros((p, 2))
+    if law == "ppf":
+        cc[:, 0] = 1.0
+        dc = np.zeros(p)
+    else:  # s^2/den = 1 - (2 zeta wc s + wc^2)/den = 1 - x1 - 2 zeta x2
+        cc[:, 0] = -1.0
+        cc[:, 1] = -2.0 * zeta
+        dc = np.ones(p)
+    return ac, bc, cc, dc
+
+
 def continuous_coefficients(
     law: str, gain: float, zeta_c: float, omega_c_hz: float, *, signed: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -176,7 +290,7 @@ def continuous_coefficients(
     num, den : numpy.ndarray
         Length-3 coefficient arrays of ``s^2, s, 1``.
     """
-    _check_law(law)
+    check_law(law)
     wc = 2.0 * math.pi * omega_c_hz
     den = np.array([1.0, 2.0 * zeta_c * wc, wc * wc])
     sign = FEEDBACK_SIGN[law] if signed else (0.0 if law == "off" else 1.0)
@@ -229,24 +343,16 @@ def continuous_ss(
     Returns
     -------
     control.StateSpace
-        Realisation with states ``(q, dq/dt)`` of the normalised oscillator
-        ``q'' + 2 zeta_c wc q' + wc^2 q = wc^2 y``; empty (static zero) for
+        :func:`unit_realisation` scaled by the (signed) gain: states
+        ``x1 = wc^2 y / den`` and ``x2 = s x1 / wc``; empty (static zero) for
         ``off``.
     """
-    _check_law(law)
+    check_law(law)
     if law == "off":
         return control.ss([], [], [], [[0.0]])
-    wc = 2.0 * math.pi * omega_c_hz
-    sign = FEEDBACK_SIGN[law] if signed else 1.0
-    a = np.array([[0.0, 1.0], [-wc * wc, -2.0 * zeta_c * wc]])
-    b = np.array([[0.0], [wc * wc]])
-    if law == "ppf":
-        c = np.array([[sign * gain, 0.0]])
-        d = np.array([[0.0]])
-    else:  # rfc: K s^2 Q / (wc^2) with s^2 q = -wc^2 q - 2 zeta wc q' + wc^2 y
-        c = sign * gain * np.array([[-1.0, -2.0 * zeta_c / wc]])
-        d = np.array([[sign * gain]])
-    return control.ss(a, b, c, d)
+    ac, bc, cc, dc = unit_realisation(law, zeta_c, 2.0 * math.pi * omega_c_hz)
+    k = (FEEDBACK_SIGN[law] if signed else 1.0) * gain
+    return control.ss(ac[0], bc[0][:, None], k * cc[0][None, :], [[k * dc[0]]])
 
 
 @dataclass(frozen=True)
@@ -373,7 +479,7 @@ def discretise(
     SecondOrderSection
         The section.
     """
-    _check_law(law)
+    check_law(law)
     if method not in DISCRETISATION_METHODS:
         raise ValueError(f"method must be one of {DISCRETISATION_METHODS}, got {method!r}")
     if law == "off":

@@ -2,7 +2,10 @@
 
 The loop of the thesis (figure 5): identical damping laws on leafsprings A and B,
 ``V1a = C_s V1b`` and ``V2a = C_s V2b``, with ``C_s = sigma K C1(s)`` the signed law of
-:mod:`flexhinge_control.resonant` (``sigma`` = +1 PPF, -1 RFC; ``C1`` the unit-gain shape).
+:mod:`flexhinge_control.resonant` (``sigma`` = +1 PPF, -1 RFC; ``C1`` the unit-gain shape), whose
+response (:func:`~flexhinge_control.resonant.unit_response`, re-exported here as
+:func:`law_response`) and realisation (:func:`~flexhinge_control.resonant.unit_realisation`) are
+used as they are: the law is defined there only.
 The performance channel is F -> z1.  Only the 3x3 sub-plant ``[F, V1a, V2a] -> [z1, V1b, V2b]``
 matters; it is put in a well-conditioned real modal realisation (2x2 blocks per mode, each mode
 scaled so that its input and output gains have equal norms), which is what makes the
@@ -33,7 +36,13 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from flexhinge_control.resonant import FEEDBACK_SIGN
+from flexhinge_control.resonant import (
+    FEEDBACK_SIGN,
+    TUNABLE_LAWS,
+    check_law,
+    unit_realisation,
+)
+from flexhinge_control.resonant import unit_response as law_response
 from flexhinge_tuning.errors import TuningInputError
 
 __all__ = [
@@ -65,12 +74,10 @@ LOOPS: dict[str, str] = {
 }
 """Loops the sensitivity constraint can be taken on (``ms_loop``)."""
 
-_LAW_INDEX = {"ppf": 0, "rfc": 1}
 
-
-def _check_law(law: str) -> None:
-    if law not in _LAW_INDEX:
-        raise TuningInputError(f"law must be 'ppf' or 'rfc', got {law!r}")
+def _check_law(law: str) -> str:
+    """The law check of :mod:`flexhinge_control.resonant`, raising :class:`TuningInputError`."""
+    return check_law(law, TUNABLE_LAWS, TuningInputError)
 
 
 # -- the sub-plant -----------------------------------------------------------------------------
@@ -241,38 +248,7 @@ def sub_plant(
     return SubPlant(ab, b / scale[:, None], c * scale[None, :], d, lam, None, None, False, cond)
 
 
-# -- controllers -------------------------------------------------------------------------------
-
-
-def law_response(law: str, zeta: np.ndarray, wc: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Signed unit-gain law ``sigma C1(jw)`` (broadcasting ``zeta``, ``wc``, ``w`` in rad/s)."""
-    _check_law(law)
-    s = 1j * np.asarray(w, dtype=float)
-    wc = np.asarray(wc, dtype=float)
-    den = s * s + 2.0 * np.asarray(zeta) * wc * s + wc * wc
-    num = wc * wc if law == "ppf" else s * s
-    return FEEDBACK_SIGN[law] * num / den
-
-
-def _unit_controller(law: str, zeta: np.ndarray, wc: np.ndarray):
-    """Scaled realisation of the unit-gain law (per point): ``ac`` (P,2,2), ``bc`` (P,2),
-    ``cc`` (P,2), ``dc`` (P,).  States ``x1 = wc^2 y / den``, ``x2 = s x1 / wc``."""
-    p = zeta.size
-    ac = np.zeros((p, 2, 2))
-    ac[:, 0, 1] = wc
-    ac[:, 1, 0] = -wc
-    ac[:, 1, 1] = -2.0 * zeta * wc
-    bc = np.zeros((p, 2))
-    bc[:, 1] = wc
-    cc = np.zeros((p, 2))
-    if law == "ppf":
-        cc[:, 0] = 1.0
-        dc = np.zeros(p)
-    else:  # s^2/den = 1 - (2 zeta wc s + wc^2)/den = 1 - x1 - 2 zeta x2
-        cc[:, 0] = -1.0
-        cc[:, 1] = -2.0 * zeta
-        dc = np.ones(p)
-    return ac, bc, cc, dc
+# -- closed loop ---------------------------------------------------------------------------------
 
 
 def closed_loop_batch(sp: SubPlant, law: str, gain: np.ndarray, zeta: np.ndarray, wc: np.ndarray):
@@ -305,7 +281,7 @@ def closed_loop_batch(sp: SubPlant, law: str, gain: np.ndarray, zeta: np.ndarray
     p = gain.size
     n = sp.n_states
     sign = FEEDBACK_SIGN[law]
-    ac1, bc1, cc1, dc1 = _unit_controller(law, zeta, wc)
+    ac1, bc1, cc1, dc1 = unit_realisation(law, zeta, wc)
     kd = sign * gain * dc1  # (P,) scalar D of each damper
     b_f, b_u = sp.b[:, 0], sp.b[:, 1:]
     c_z, c_y = sp.c[0], sp.c[1:]

@@ -2,8 +2,9 @@
 
 The thesis normalises the damper gain by "the gain margin of the voltage to voltage transfer of
 leafspring A" (eq. 7, ``K/gm``).  Made precise here: for a law with unit gain,
-``C1(s) = C(s)/K`` (PPF ``wc^2/(s^2 + 2 zc wc s + wc^2)``, RFC ``s^2/(...)``) closed around the
-piezo pair ``G(s)`` (V1a -> V1b) with the law's own feedback sign ``sigma`` (+1 PPF, -1 RFC),
+``C1(s) = C(s)/K`` (PPF ``wc^2/(s^2 + 2 zc wc s + wc^2)``, RFC ``s^2/(...)``; the law of
+:func:`flexhinge_control.resonant.unit_response`) closed around the piezo pair ``G(s)``
+(V1a -> V1b) with the law's own feedback sign ``sigma`` (+1 PPF, -1 RFC),
 the loop ``u = K sigma C1 y`` loses stability when ``K sigma C1(jw) G(jw) = 1``.  ``gm`` is the
 smallest ``K > 0`` for which that happens: ``1 / (sigma C1 G)`` at every frequency where
 ``sigma C1 G`` is real and positive, including ``w = 0``.
@@ -22,23 +23,20 @@ from collections.abc import Callable
 
 import numpy as np
 
-from flexhinge_control.resonant import FEEDBACK_SIGN
+from flexhinge_control.resonant import TUNABLE_LAWS, check_law, unit_response
 
 
 def unit_law_response(
     law: str, zeta_c: float, omega_c_hz: float, freq_hz: np.ndarray
 ) -> np.ndarray:
-    """Frequency response of the law with unit gain, sign folded in (``sigma C1(jw)``)."""
-    s = 2j * math.pi * np.asarray(freq_hz, dtype=float)
-    wc = 2 * math.pi * omega_c_hz
-    den = s**2 + 2 * zeta_c * wc * s + wc**2
-    if law == "ppf":
-        num = wc**2 + 0 * s
-    elif law == "rfc":
-        num = s**2
-    else:
-        raise ValueError(f"law must be 'ppf' or 'rfc', got {law!r}")
-    return FEEDBACK_SIGN[law] * num / den
+    """Frequency response of the law with unit gain, sign folded in (``sigma C1(jw)``), in Hz.
+
+    :func:`flexhinge_control.resonant.unit_response` with its frequencies given in Hz.
+    """
+    check_law(law, TUNABLE_LAWS)
+    return unit_response(
+        law, zeta_c, 2 * math.pi * omega_c_hz, 2 * math.pi * np.asarray(freq_hz, dtype=float)
+    )
 
 
 def loop_gain_margin(

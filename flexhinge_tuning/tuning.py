@@ -40,6 +40,7 @@ import control
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from flexhinge_control.resonant import TUNABLE_LAWS, check_law, to_absolute
 from flexhinge_tuning.closed_loop import (
     LOOPS,
     SUB_INPUTS,
@@ -85,13 +86,13 @@ __all__ = [
 ProgressCallback = Callable[[int, int, str], None]
 """``progress(done, total, message)``: grid points evaluated so far out of ``total``."""
 
-LAWS = ("ppf", "rfc")
+LAWS = TUNABLE_LAWS
+"""The laws :func:`tune` takes (:data:`flexhinge_control.resonant.TUNABLE_LAWS`)."""
 
 
 def _check_law(law: str) -> str:
-    if law not in LAWS:
-        raise TuningInputError(f"law must be 'ppf' or 'rfc', got {law!r}")
-    return law
+    """The law check of :mod:`flexhinge_control.resonant`, raising :class:`TuningInputError`."""
+    return check_law(law, TUNABLE_LAWS, TuningInputError)
 
 
 # -- grid --------------------------------------------------------------------------------------
@@ -735,7 +736,8 @@ def evaluate(
     props = src.properties(deflection_deg, law)
     deg = props.deflection_deg
     fpar, gm = props.omega_par_hz, props.gm.value
-    k, wc = r * gm, q * 2 * math.pi * fpar
+    k, _, fc = to_absolute(r, z, q, gm=gm, omega_par_hz=fpar)
+    wc = 2 * math.pi * fc
     inv_ms, inv_ms_hz = _inv_ms_all(src, deg, law, k, z, wc)
     if src.kind == "model":
         sp = src.sub_plant(deg)
@@ -757,7 +759,7 @@ def evaluate(
             z,
             q,
             k,
-            q * fpar,
+            fc,
             fpar,
             gm,
             stable,
@@ -790,7 +792,7 @@ def evaluate(
         z,
         q,
         k,
-        q * fpar,
+        fc,
         fpar,
         gm,
         None,
@@ -831,7 +833,8 @@ def closed_loop_response(
         return f, g[0, 0].copy()
     props = src.properties(deflection_deg, _check_law(law))
     r, z, q = (float(v) for v in params)
-    k, wc = r * props.gm.value, q * 2 * math.pi * props.omega_par_hz
+    k, _, fc = to_absolute(r, z, q, gm=props.gm.value, omega_par_hz=props.omega_par_hz)
+    wc = 2 * math.pi * fc
     return f, closed_loop_f_z1(g, f, law, np.array([k]), np.array([z]), np.array([wc]))[0]
 
 
@@ -855,8 +858,8 @@ def _search(
     deg = props.deflection_deg
     fpar, gm = props.omega_par_hz, props.gm.value
     kr, zz, wr = grid.points()
-    k = kr * gm
-    wc = wr * 2 * math.pi * fpar
+    k, _, fc = to_absolute(kr, zz, wr, gm=gm, omega_par_hz=fpar)
+    wc = 2 * math.pi * fc
     p = kr.size
     h2 = np.empty(p)
     stable = np.ones(p, dtype=bool)

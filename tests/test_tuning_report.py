@@ -134,7 +134,7 @@ def test_bad_tuning_input_gets_one_clear_error(src: ModelSource) -> None:
         (lambda: Grid(gain_ratio=(1.0, 0.3)), r"empty grid window: gain_ratio = \(1, 0.3\)"),
         (lambda: Grid(n=1, zeta=(0.1, 0.2)), "1 point but a window"),
         (lambda: Grid(freq_ratio=(0.0, 3.0)), "must be > 0"),
-        (lambda: tune(src, "lqr", (8.5,), 3), "law must be 'ppf' or 'rfc'"),
+        (lambda: tune(src, "lqr", (8.5,), 3), "law must be one of 'ppf', 'rfc'"),
         (lambda: tune(src, "ppf", (8.5,), 3, ms_loop="b"), "ms_loop must be one of"),
         (lambda: tune(src, "ppf", (), 3), "at least one deflection"),
         (lambda: tune(src, "ppf", (12.0,), 3), r"outside the model's range \[-8.5, 8.5\]"),
