@@ -60,6 +60,19 @@ within 0.5 deg but the peak is 0.56 dB low; plain Tustin moves the peak by
 Away from ``wc`` its only error is the frequency warping: the relative error
 is below ``2 (1 - x / tan x)`` with ``x = pi max(f, fc) / fs``, i.e. below
 1.7 % up to fs/20 and 6.7 % up to fs/10.
+
+Why the bilinear map is written out (:func:`_bilinear`) rather than taken
+from ``control.sample_system(..., 'tustin', prewarp_frequency=wc)``: a damper
+re-discretises its law on every parameter change of the running graph (a
+crossfade starts from it), so the call is on the damper's path.  Measured
+(median of 5 x 200 calls, second-order PPF/RFC at 2 kHz, on the shared
+2-core machine): :func:`discretise` 0.12-0.19 ms, ``scipy.signal.bilinear``
+4.5-5.4 ms, ``control.sample_system`` 26-43 ms, i.e. 50-90 sample periods.
+The results agree to 4e-12 relative (``tests/test_control_resonant.py``
+checks it against ``control.sample_system``).  ``'zoh'`` uses
+``scipy.signal.cont2discrete``; ``'matched'`` is written out because
+python-control's ``matched`` maps only the finite zeros and matches the DC
+gain, which RFC (double zero at ``s = 0``) does not have.
 """
 
 from __future__ import annotations

@@ -8,9 +8,11 @@ Public API (see the modules for details):
   :func:`save_frf_set` / :func:`load_frf_set`.
 * Plant properties (:mod:`.plant_props`): ``omega_par`` and the leafspring-A ``gm`` from a model
   or FRF data.
-* Tuning (:mod:`.tuning`): :func:`tune` -> :class:`TuningResult`, :func:`evaluate`,
-  :func:`closed_loop_response`, :class:`ModelSource`, :class:`FrdSource`, :class:`Grid`,
-  :func:`text_progress`.
+* Tuning: the search (:mod:`.tuning`): :func:`tune`, :func:`evaluate`,
+  :func:`closed_loop_response`, :func:`text_progress`; its sources (:mod:`.sources`):
+  :class:`ModelSource`, :class:`FrdSource`; its window (:mod:`.grid`): :class:`Grid`; its
+  results (:mod:`.results`): :class:`TuningResult`, :class:`DeflectionSearch`,
+  :class:`PointEvaluation`.
 * Report (:mod:`.report`): :func:`write_report`, :class:`MeasuredDeflection`.
 * Errors: :class:`TuningInputError`.
 """
@@ -32,12 +34,12 @@ _EXPORTS = {
     "save_frf_set": "frf",
     "MeasuredDeflection": "report",
     "write_report": "report",
-    "DeflectionSearch": "tuning",
-    "FrdSource": "tuning",
-    "Grid": "tuning",
-    "ModelSource": "tuning",
-    "PointEvaluation": "tuning",
-    "TuningResult": "tuning",
+    "DeflectionSearch": "results",
+    "FrdSource": "sources",
+    "Grid": "grid",
+    "ModelSource": "sources",
+    "PointEvaluation": "results",
+    "TuningResult": "results",
     "closed_loop_response": "tuning",
     "evaluate": "tuning",
     "text_progress": "tuning",

@@ -14,6 +14,11 @@ What a lab would put in its report, laid out like the thesis:
 * Cross-checks of the optimum (:func:`crosscheck_result`): H2 by three routes, 1/Ms by
   ``control.stability_margins``.
 
+Computing is apart from rendering (as python-control's ``*_response`` / ``*_plot``):
+:func:`report_response` evaluates everything into a :class:`ReportContent` (tables as rows of
+dicts, the grid arrays); :func:`report_markdown`, :func:`report_json` and :func:`report_plot`
+render it; :func:`write_report` does both and writes the files.
+
 Figures: sensitivity surfaces (three 2-D projections + 3-D scatter, 1/Ms = 0.3 contour, optimal
 region; thesis figures 7/8, B.2-B.7), F -> z1 open loop vs PPF vs RFC (figure 9), parameter
 variations (figures 16/17), measured FRFs with coherence (figures 12-14).
@@ -44,7 +49,17 @@ from flexhinge_tuning.tuning import (
     evaluate,
 )
 
-__all__ = ["MeasuredDeflection", "crosscheck_result", "measured_table", "write_report"]
+__all__ = [
+    "MeasuredDeflection",
+    "ReportContent",
+    "crosscheck_result",
+    "measured_table",
+    "report_json",
+    "report_markdown",
+    "report_plot",
+    "report_response",
+    "write_report",
+]
 
 
 @dataclass
@@ -470,186 +485,89 @@ def _plot_measured_variations(path: Path, m: MeasuredDeflection) -> bool:
     return True
 
 
-# -- the report --------------------------------------------------------------------------------
+# -- the report: computing -------------------------------------------------------------------
 
 
-def write_report(
-    folder: str | Path,
-    results: Sequence[TuningResult],
-    *,
-    measured: Sequence[MeasuredDeflection] | None = None,
-    plots: bool = True,
-    crosscheck: bool = True,
-    variations: bool = True,
-    title: str = "flexhinge damper tuning report",
-) -> dict[str, Any]:
-    """Write ``report.json``, ``report.md``, the grid arrays (``.npz``) and the PNG figures.
+@dataclass(frozen=True)
+class ReportContent:
+    """Everything a report shows, computed (:func:`report_response`), nothing rendered yet.
 
-    Parameters
+    Attributes
     ----------
-    folder : str or pathlib.Path
-        Output folder (created).
-    results : sequence of TuningResult
-        Tuning results (any laws and sources).
-    measured : sequence of MeasuredDeflection, optional
-        Identification results for Table 5 and figures 12-14.
-    plots, crosscheck, variations : bool
-        Write the figures; run the independent cross-checks of the optimum (model sources);
-        evaluate the thesis' Table 4 variations.
     title : str
         Report title.
-
-    Returns
-    -------
-    dict
-        The report's content (what ``report.json`` holds) plus ``files``: the paths written.
+    results : tuple of TuningResult
+        The tuning results the report is about.
+    measured : tuple of MeasuredDeflection
+        Identification records (Table 5, figures 12-14).
+    result_dicts : list of dict
+        :meth:`TuningResult.to_dict` of every result.
+    table_1, table_2, table_4, table_5 : list of dict
+        Rows of the tables (JSON-able; non-finite floats as they are).
+    crosschecks : dict
+        Tag (law and source) -> rows of :func:`crosscheck_result`.
+    grid_arrays : dict
+        File stem -> the arrays of one search (axes, H2, 1/Ms, masks, open-loop H2).
+    with_plots, with_variations : bool
+        Whether figures are to be drawn, and whether Table 4 was evaluated.
     """
-    out = Path(folder)
-    out.mkdir(parents=True, exist_ok=True)
-    files: list[str] = []
-    report: dict[str, Any] = {
-        "title": title,
-        "results": [],
-        "table_1": [],
-        "table_2": [],
-        "table_4": [],
-        "table_5": [],
-        "crosschecks": {},
-    }
-    md: list[str] = [f"# {title}", ""]
-    md += [
-        "## Method",
-        "",
-        "Identical damping laws on leafsprings A and B (V1b -> V1a, V2b -> V2a), performance "
-        "channel F -> z1 with both dampers closed. Normalised parameters K/gm, zeta_c, "
-        "omega_c/omega_par: gm is the gain margin of the leafspring-A loop alone (unit-gain "
-        "law closed around V1a -> V1b with the law's sign, damper B open; PPF: 1/G(0)), "
-        "omega_par the parasitic frequency. Criterion: H2 norm of F -> z1 (model: exact, "
-        "closed-loop eigen-decomposition with Lyapunov fallback; FRF data: frequency-domain "
-        "integral over the measured band). Constraints: all closed-loop poles in the open "
-        "left half plane (model) and 1/Ms >= bound on the stated loop. Optimal region "
-        "H2 <= (1 + tol) H2min; tuned parameters = mean of the per-deflection minimisers.",
-        "",
-    ]
-    for key, text in LOOPS.items():
-        md.append(f"- loop `{key}`: {text}")
-    md.append("")
-    if not results and not measured:
-        raise TuningInputError("write_report needs at least one TuningResult or measured record")
-    # Table 1
-    rows1 = []
-    for r in results:
-        axes = r.grid.axes()
-        th = TABLE_1[r.law]
-        entry = {
-            "law": r.law,
-            "source": r.source_name,
-            "source_kind": r.source_kind,
-            "grid": r.grid.to_dict(),
-            "ms_min": r.ms_min,
-            "ms_loop": r.ms_loop,
-            "optimum": list(r.optimum),
-            "thesis": list(th),
-            "minimisers": {f"{s.deflection_deg:g}": list(s.minimiser) for s in r.searches},
-            "region_extent": {f"{s.deflection_deg:g}": _region_extent(s, axes) for s in r.searches},
-            "elapsed_s": r.elapsed_s,
-            "n_evaluations": r.n_evaluations,
-            "notes": list(r.notes),
+
+    title: str
+    results: tuple[TuningResult, ...]
+    measured: tuple[MeasuredDeflection, ...]
+    result_dicts: list[dict[str, Any]]
+    table_1: list[dict[str, Any]]
+    table_2: list[dict[str, Any]]
+    table_4: list[dict[str, Any]]
+    table_5: list[dict[str, Any]]
+    crosschecks: dict[str, list[dict[str, Any]]]
+    grid_arrays: dict[str, dict[str, Any]]
+    with_plots: bool = True
+    with_variations: bool = True
+
+    def to_json(self) -> dict[str, Any]:
+        """The content of ``report.json`` (before the list of files is added)."""
+        return {
+            "title": self.title,
+            "results": self.result_dicts,
+            "table_1": self.table_1,
+            "table_2": self.table_2,
+            "table_4": self.table_4,
+            "table_5": self.table_5,
+            "crosschecks": self.crosschecks,
         }
-        report["table_1"].append(entry)
-        report["results"].append(r.to_dict())
-        mins = "; ".join(
-            f"{s.deflection_deg:g}: ({s.minimiser[0]:.3f}, {s.minimiser[1]:.3f}, "
-            f"{s.minimiser[2]:.3f})"
-            for s in r.searches
-        )
-        rows1.append(
-            [
-                r.law.upper(),
-                r.source_name,
-                f"{r.optimum[0]:.3f} ({th[0]:.2f})",
-                f"{r.optimum[1]:.3f} ({th[1]:.2f})",
-                f"{r.optimum[2]:.3f} ({th[2]:.2f})",
-                mins,
-                f"{'x'.join(str(v) for v in r.grid.shape)}, 1/Ms>={r.ms_min:g} on '{r.ms_loop}'",
-            ]
-        )
-    if rows1:
-        md += [
-            "## Table 1: tuned normalised parameters (thesis value in brackets)",
-            "",
-            _table(
-                [
-                    "law",
-                    "source",
-                    "K/gm",
-                    "zeta_c",
-                    "omega_c/omega_par",
-                    "per-deflection minimisers",
-                    "grid / constraint",
-                ],
-                rows1,
-            ),
-            "",
-        ]
-        for r in results:
-            md += [f"- note ({r.law.upper()}, {r.source_name}): {n}" for n in r.notes]
-        md.append("")
-    rows_s = []
-    for r in results:
-        for sr in r.searches:
-            rows_s.append(
-                [
-                    r.law.upper(),
-                    r.source_name,
-                    f"{sr.deflection_deg:g}",
-                    f"{sr.omega_par_hz:.2f}",
-                    f"{sr.gm.value:.3f} @ {_fmt(sr.gm.frequency_hz, '.0f')} Hz "
-                    f"({sr.gm.source}, spread {_fmt(sr.gm.spread, '.1e')})",
-                    f"{sr.h2_open:.4e}",
-                    f"{int(sr.stable.sum())}/{int(sr.feasible.sum())}/"
-                    f"{int(sr.region.sum())} of {sr.h2.size}",
-                    str(sr.n_fallback),
-                    sr.realisation,
-                ]
-            )
-    if rows_s:
-        md += [
-            "## Searches",
-            "",
-            "Per deflection: omega_par, gm (where the loop crosses, how obtained, relative "
-            "spread over the window's corner shapes), open-loop H2, points stable / feasible "
-            "/ in the optimal region, Lyapunov fallbacks, realisation used.",
-            "",
-            _table(
-                [
-                    "law",
-                    "source",
-                    "deg",
-                    "omega_par [Hz]",
-                    "gm",
-                    "H2 open",
-                    "stable/feasible/region",
-                    "fallbacks",
-                    "realisation",
-                ],
-                rows_s,
-            ),
-            "",
-        ]
-    # Table 2 (+ thesis Table-1 point on the same plant)
-    rows2 = []
-    for r in results:
-        for e in r.evaluations:
-            deg = e.deflection_deg
-            th = TABLE_2.get(r.law, {}).get(round(deg, 1)) if r.source_kind == "model" else None
-            try:
-                et = evaluate(
-                    r.source, r.law, TABLE_1[r.law], deg, ms_loop=r.ms_loop, ms_min=r.ms_min
-                )
-            except TuningInputError:
-                et = None
-            row = {
+
+
+def _table_1_entry(r: TuningResult) -> dict[str, Any]:
+    axes = r.grid.axes()
+    return {
+        "law": r.law,
+        "source": r.source_name,
+        "source_kind": r.source_kind,
+        "grid": r.grid.to_dict(),
+        "ms_min": r.ms_min,
+        "ms_loop": r.ms_loop,
+        "optimum": list(r.optimum),
+        "thesis": list(TABLE_1[r.law]),
+        "minimisers": {f"{s.deflection_deg:g}": list(s.minimiser) for s in r.searches},
+        "region_extent": {f"{s.deflection_deg:g}": _region_extent(s, axes) for s in r.searches},
+        "elapsed_s": r.elapsed_s,
+        "n_evaluations": r.n_evaluations,
+        "notes": list(r.notes),
+    }
+
+
+def _table_2_rows(r: TuningResult) -> list[dict[str, Any]]:
+    rows = []
+    for e in r.evaluations:
+        deg = e.deflection_deg
+        th = TABLE_2.get(r.law, {}).get(round(deg, 1)) if r.source_kind == "model" else None
+        try:
+            et = evaluate(r.source, r.law, TABLE_1[r.law], deg, ms_loop=r.ms_loop, ms_min=r.ms_min)
+        except TuningInputError:
+            et = None
+        rows.append(
+            {
                 "law": r.law,
                 "source": r.source_name,
                 "deflection_deg": deg,
@@ -673,275 +591,548 @@ def write_report(
                     "h2_vs_tuned": et.h2 / e.h2,
                 },
             }
-            report["table_2"].append(row)
-            thv = th or {}
-            rows2.append(
-                [
-                    r.law.upper(),
-                    r.source_name,
-                    f"{deg:g}",
-                    f"{e.omega_par_hz:.1f} ({_fmt(thv.get('omega_par_hz'), '.0f')})",
-                    f"{e.peak_open_db:.1f} ({_fmt(thv.get('open_loop_db'), '.1f')})",
-                    f"{100 * e.h2_reduction:.1f} ({_fmt(thv.get('h2_reduction_pct'), '.1f')})",
-                    f"{e.peak_reduction_db:.1f} ({_fmt(thv.get('peak_reduction_db'), '.1f')})",
-                    f"{e.inv_ms[r.ms_loop]:.3f}",
-                    _fmt(e.stable),
-                    "-"
-                    if et is None
-                    else f"{100 * et.h2_reduction:.1f} % / {et.peak_reduction_db:.1f} dB / "
-                    f"{et.inv_ms[r.ms_loop]:.3f}",
-                    f"K={e.gain:.2f}, zeta={e.zeta:.3f}, fc={e.omega_c_hz:.1f} Hz",
-                ]
+        )
+    return rows
+
+
+def _table_4_rows(r: TuningResult) -> list[dict[str, Any]]:
+    rows = []
+    for label, params in TABLE_4[r.law]:
+        for s in r.searches:
+            try:
+                ev = evaluate(
+                    r.source, r.law, params, s.deflection_deg, ms_loop=r.ms_loop, ms_min=r.ms_min
+                )
+            except TuningInputError:
+                continue
+            rows.append(
+                {
+                    "law": r.law,
+                    "source": r.source_name,
+                    "label": label,
+                    "params": list(params),
+                    **ev.to_dict(),
+                }
             )
-    if rows2:
-        md += [
-            "## Table 2: effects of the tuned controllers on F -> z1 (thesis in brackets)",
-            "",
-            "H2 and peak reductions at the tuned (mean) parameters; last columns: the "
-            "thesis' Table 1 parameters evaluated on the same plant (H2 reduction / peak "
-            "reduction / 1/Ms), and the absolute parameters for the damper nodes. FRF "
-            "sources: band-limited H2, stability not checked.",
-            "",
-            _table(
-                [
-                    "law",
-                    "source",
-                    "deg",
-                    "omega_par [Hz]",
-                    "open-loop peak [dB]",
-                    "H2 red. [%]",
-                    "peak red. [dB]",
-                    "1/Ms",
-                    "stable",
-                    "thesis Table-1 point here",
-                    "absolute",
-                ],
-                rows2,
-            ),
-            "",
-        ]
-    # cross-checks
+    return rows
+
+
+def _grid_arrays(r: TuningResult) -> dict[str, dict[str, Any]]:
+    k, z, w = r.grid.axes()
+    return {
+        f"grid_{_tag(r)}_{s.deflection_deg:g}deg": {
+            "gain_ratio": k,
+            "zeta": z,
+            "freq_ratio": w,
+            "h2": s.h2,
+            "inv_ms": s.inv_ms,
+            "stable": s.stable,
+            "feasible": s.feasible,
+            "region": s.region,
+            "h2_open": s.h2_open,
+        }
+        for s in r.searches
+    }
+
+
+def report_response(
+    results: Sequence[TuningResult],
+    *,
+    measured: Sequence[MeasuredDeflection] | None = None,
+    plots: bool = True,
+    crosscheck: bool = True,
+    variations: bool = True,
+    title: str = "flexhinge damper tuning report",
+) -> ReportContent:
+    """Compute the report's tables, rows and arrays (no file written, nothing rendered).
+
+    Parameters
+    ----------
+    results : sequence of TuningResult
+        Tuning results (any laws and sources).
+    measured : sequence of MeasuredDeflection, optional
+        Identification results for Table 5 and figures 12-14.
+    plots, crosscheck, variations : bool
+        Whether figures are wanted (recorded for the renderers); run the independent
+        cross-checks of the optimum (model sources); evaluate the thesis' Table 4 variations.
+    title : str
+        Report title.
+
+    Returns
+    -------
+    ReportContent
+        The computed content; :func:`report_markdown`, :func:`report_json` and
+        :func:`report_plot` render it, :func:`write_report` writes it all.
+    """
+    if not results and not measured:
+        raise TuningInputError("write_report needs at least one TuningResult or measured record")
+    crosschecks: dict[str, list[dict[str, Any]]] = {}
     if crosscheck:
-        rowsx = []
         for r in results:
             cc = crosscheck_result(r)
             if cc:
-                report["crosschecks"][_tag(r)] = cc
-                for c in cc:
-                    rowsx.append(
-                        [
-                            r.law.upper(),
-                            r.source_name,
-                            f"{c['deflection_deg']:g}",
-                            f"{c['h2_batch']:.6e}",
-                            f"{100 * c['h2_rel_diff_lyap']:+.1e} %",
-                            f"{100 * c['h2_rel_diff_integral']:+.1e} %",
-                            _fmt(c["h2_python_control_norm"], ".4e"),
-                            f"{c['inv_ms_batch']:.5f}",
-                            f"{c['inv_ms_stability_margins']:.5f}",
-                            f"{c['inv_ms_direct']:.5f}",
-                        ]
-                    )
-        if rowsx:
-            md += [
-                "## Cross-checks of the optimum",
-                "",
-                "H2: batch route vs python-control `feedback` + scipy Lyapunov (balanced) and "
-                "vs frequency-domain integration; `control.norm(sys, 2)` as returned. "
-                "1/Ms of the leafspring-A loop: batch vs `stability_margins(frd, "
-                "returnall=True)` (min) vs direct min |1+L| (2000-point log FRD plus the "
-                "batch minimiser's frequency).",
-                "",
-                _table(
-                    [
-                        "law",
-                        "source",
-                        "deg",
-                        "H2 batch",
-                        "Lyapunov diff",
-                        "integral diff",
-                        "control.norm",
-                        "1/Ms batch",
-                        "stability_margins",
-                        "direct",
-                    ],
-                    rowsx,
-                ),
-                "",
-            ]
-    # Table 4
-    if variations:
-        rows4 = []
-        for r in results:
-            for label, params in TABLE_4[r.law]:
-                for s in r.searches:
-                    try:
-                        ev = evaluate(
-                            r.source,
-                            r.law,
-                            params,
-                            s.deflection_deg,
-                            ms_loop=r.ms_loop,
-                            ms_min=r.ms_min,
-                        )
-                    except TuningInputError:
-                        continue
-                    report["table_4"].append(
-                        {
-                            "law": r.law,
-                            "source": r.source_name,
-                            "label": label,
-                            "params": list(params),
-                            **ev.to_dict(),
-                        }
-                    )
-                    rows4.append(
-                        [
-                            r.law.upper(),
-                            r.source_name,
-                            label,
-                            str(params),
-                            f"{s.deflection_deg:g}",
-                            f"{100 * ev.h2_reduction:.1f}",
-                            f"{ev.peak_reduction_db:.1f}",
-                            f"{ev.inv_ms[r.ms_loop]:.3f}",
-                            _fmt(ev.stable),
-                        ]
-                    )
-        if rows4:
-            md += [
-                "## Table 4: parameter variations evaluated on the plant",
-                "",
-                _table(
-                    [
-                        "law",
-                        "source",
-                        "variation",
-                        "(K/gm, zeta_c, omega_c/omega_par)",
-                        "deg",
-                        "H2 red. [%]",
-                        "peak red. [dB]",
-                        "1/Ms",
-                        "stable",
-                    ],
-                    rows4,
-                ),
-                "",
-            ]
-    # Table 5
-    if measured:
-        rows5 = measured_table(measured, results)
-        report["table_5"] = rows5
-        predicted = any(x["predicted_reduction_db"] is not None for x in rows5)
-        header = ["law", "deg", "omega_par [Hz]", "open-loop peak [dB]", "measured peak red. [dB]"]
-        if predicted:
-            header.append("predicted from open-loop FRF [dB]")
-
-        def thesis_of(x: dict[str, Any], key: str) -> str:
-            value = (x["thesis"] or {}).get(key)
-            return "" if value is None else f" ({_fmt(value, '.1f')})"
-
-        lines5 = []
-        for x in rows5:
-            measured_db = (
-                "UNSTABLE (rig tripped)"
-                if x["stable"] is False
-                else _fmt(x["peak_reduction_db"], ".1f")
-            )
-            line = [
-                str(x["law"]).upper(),
-                f"{x['deflection_deg']:g}",
-                f"{x['omega_par_hz']:.1f}{thesis_of(x, 'omega_par_hz')}",
-                f"{x['open_loop_db']:.1f}{thesis_of(x, 'open_loop_db')}",
-                measured_db + thesis_of(x, "peak_reduction_db"),
-            ]
-            if predicted:
-                line.append(_fmt(x["predicted_reduction_db"], ".1f"))
-            lines5.append(line)
-        md += [
-            "## Table 5: measured effect of the tuned dampers (thesis' PPF figures in brackets)",
-            "",
-            _table(header, lines5),
-            "",
-        ]
-    # figures and arrays
-    if plots:
-        md += ["## Figures", ""]
+                crosschecks[_tag(r)] = cc
+    grid_arrays: dict[str, dict[str, Any]] = {}
     for r in results:
-        for s in r.searches:
-            npz = out / f"grid_{_tag(r)}_{s.deflection_deg:g}deg.npz"
-            k, z, w = r.grid.axes()
-            np.savez_compressed(
-                npz,
-                gain_ratio=k,
-                zeta=z,
-                freq_ratio=w,
-                h2=s.h2,
-                inv_ms=s.inv_ms,
-                stable=s.stable,
-                feasible=s.feasible,
-                region=s.region,
-                h2_open=s.h2_open,
-            )
-            files.append(str(npz))
-            if plots:
-                png = out / f"sensitivity_{_tag(r)}_{s.deflection_deg:g}deg.png"
-                _plot_sensitivity(png, r, s)
-                files.append(str(png))
-                md.append(f"- ![{png.name}]({png.name})")
-    if plots:
-        by_source: dict[str, dict[str, TuningResult]] = {}
-        for r in results:
-            by_source.setdefault(r.source_name, {})[r.law] = r
-        for name, by_law in by_source.items():
-            first = next(iter(by_law.values()))
-            for s in first.searches:
-                png = out / f"bode_F_z1_{name}_{s.deflection_deg:g}deg.png"
-                _plot_bode(png, by_law, s.deflection_deg)
-                files.append(str(png))
-                md.append(f"- ![{png.name}]({png.name})")
-        if variations:
-            for r in results:
-                for s in r.searches:
-                    png = out / f"variations_{_tag(r)}_{s.deflection_deg:g}deg.png"
-                    _plot_variations(png, r, s.deflection_deg)
-                    files.append(str(png))
-                    md.append(f"- ![{png.name}]({png.name})")
-        if measured:
-            for fname, which, o, i, ttl in (
-                (
-                    "measured_F_z1.png",
-                    "open",
-                    "z1",
-                    "F",
-                    "measured F -> z1, dampers off (thesis figure 12)",
-                ),
-                (
-                    "measured_V1a_V1b.png",
-                    "open",
-                    "V1b",
-                    "V1a",
-                    "measured V1a -> V1b, dampers off (thesis figure 13)",
-                ),
-                (
-                    "measured_damped_F_z1.png",
-                    "closed",
-                    "z1",
-                    "F",
-                    "measured F -> z1 with the tuned damper (thesis figure 14; dotted: open loop)",
-                ),
-            ):
-                if _plot_measured(out / fname, measured, which, o, i, ttl):
-                    files.append(str(out / fname))
-                    md.append(f"- ![{fname}]({fname})")
-            for m in measured:
-                png = out / f"measured_variations_{m.deflection_deg:g}deg.png"
-                if _plot_measured_variations(png, m):
-                    files.append(str(png))
-                    md.append(f"- ![{png.name}]({png.name})")
+        grid_arrays.update(_grid_arrays(r))
+    return ReportContent(
+        title=title,
+        results=tuple(results),
+        measured=tuple(measured or ()),
+        result_dicts=[r.to_dict() for r in results],
+        table_1=[_table_1_entry(r) for r in results],
+        table_2=[row for r in results for row in _table_2_rows(r)],
+        table_4=[row for r in results for row in _table_4_rows(r)] if variations else [],
+        table_5=measured_table(measured, results) if measured else [],
+        crosschecks=crosschecks,
+        grid_arrays=grid_arrays,
+        with_plots=plots,
+        with_variations=variations,
+    )
+
+
+# -- the report: rendering ---------------------------------------------------------------------
+
+_METHOD_TEXT = (
+    "Identical damping laws on leafsprings A and B (V1b -> V1a, V2b -> V2a), performance "
+    "channel F -> z1 with both dampers closed. Normalised parameters K/gm, zeta_c, "
+    "omega_c/omega_par: gm is the gain margin of the leafspring-A loop alone (unit-gain "
+    "law closed around V1a -> V1b with the law's sign, damper B open; PPF: 1/G(0)), "
+    "omega_par the parasitic frequency. Criterion: H2 norm of F -> z1 (model: exact, "
+    "closed-loop eigen-decomposition with Lyapunov fallback; FRF data: frequency-domain "
+    "integral over the measured band). Constraints: all closed-loop poles in the open "
+    "left half plane (model) and 1/Ms >= bound on the stated loop. Optimal region "
+    "H2 <= (1 + tol) H2min; tuned parameters = mean of the per-deflection minimisers."
+)
+
+
+def _md_table_1(c: ReportContent) -> list[str]:
+    rows = []
+    for entry in c.table_1:
+        opt, th = entry["optimum"], entry["thesis"]
+        mins = "; ".join(
+            f"{deg}: ({m[0]:.3f}, {m[1]:.3f}, {m[2]:.3f})" for deg, m in entry["minimisers"].items()
+        )
+        rows.append(
+            [
+                entry["law"].upper(),
+                entry["source"],
+                f"{opt[0]:.3f} ({th[0]:.2f})",
+                f"{opt[1]:.3f} ({th[1]:.2f})",
+                f"{opt[2]:.3f} ({th[2]:.2f})",
+                mins,
+                f"{'x'.join(str(v) for v in entry['grid']['n'])}, "
+                f"1/Ms>={entry['ms_min']:g} on '{entry['ms_loop']}'",
+            ]
+        )
+    if not rows:
+        return []
+    header = [
+        "law",
+        "source",
+        "K/gm",
+        "zeta_c",
+        "omega_c/omega_par",
+        "per-deflection minimisers",
+        "grid / constraint",
+    ]
+    md = [
+        "## Table 1: tuned normalised parameters (thesis value in brackets)",
+        "",
+        _table(header, rows),
+        "",
+    ]
+    for entry in c.table_1:
+        md += [f"- note ({entry['law'].upper()}, {entry['source']}): {n}" for n in entry["notes"]]
     md.append("")
-    (out / "report.md").write_text("\n".join(md), encoding="utf-8")
-    files.append(str(out / "report.md"))
-    report["files"] = files + [str(out / "report.json")]
-    (out / "report.json").write_text(json.dumps(_finite(report), indent=1), encoding="utf-8")
+    return md
+
+
+def _md_searches(c: ReportContent) -> list[str]:
+    rows = []
+    for res in c.result_dicts:
+        for sr in res["searches"]:
+            rows.append(
+                [
+                    res["law"].upper(),
+                    res["source"],
+                    f"{sr['deflection_deg']:g}",
+                    f"{sr['omega_par_hz']:.2f}",
+                    f"{sr['gm']:.3f} @ {_fmt(sr['gm_frequency_hz'], '.0f')} Hz "
+                    f"({sr['gm_source']}, spread {_fmt(sr['gm_spread'], '.1e')})",
+                    f"{sr['h2_open']:.4e}",
+                    f"{sr['n_stable']}/{sr['n_feasible']}/{sr['n_region']} of {sr['n_points']}",
+                    str(sr["n_lyapunov_fallback"]),
+                    sr["realisation"],
+                ]
+            )
+    if not rows:
+        return []
+    header = [
+        "law",
+        "source",
+        "deg",
+        "omega_par [Hz]",
+        "gm",
+        "H2 open",
+        "stable/feasible/region",
+        "fallbacks",
+        "realisation",
+    ]
+    return [
+        "## Searches",
+        "",
+        "Per deflection: omega_par, gm (where the loop crosses, how obtained, relative "
+        "spread over the window's corner shapes), open-loop H2, points stable / feasible "
+        "/ in the optimal region, Lyapunov fallbacks, realisation used.",
+        "",
+        _table(header, rows),
+        "",
+    ]
+
+
+def _ms_loop_of(c: ReportContent, law: str, source: str) -> str:
+    for entry in c.table_1:
+        if entry["law"] == law and entry["source"] == source:
+            return entry["ms_loop"]
+    raise KeyError((law, source))
+
+
+def _md_table_2(c: ReportContent) -> list[str]:
+    rows = []
+    for row in c.table_2:
+        loop = _ms_loop_of(c, row["law"], row["source"])
+        thv = row["thesis"] or {}
+        et = row["thesis_table1_point"]
+        ab = row["absolute"]
+        rows.append(
+            [
+                row["law"].upper(),
+                row["source"],
+                f"{row['deflection_deg']:g}",
+                f"{row['omega_par_hz']:.1f} ({_fmt(thv.get('omega_par_hz'), '.0f')})",
+                f"{row['open_loop_db']:.1f} ({_fmt(thv.get('open_loop_db'), '.1f')})",
+                f"{row['h2_reduction_pct']:.1f} ({_fmt(thv.get('h2_reduction_pct'), '.1f')})",
+                f"{row['peak_reduction_db']:.1f} ({_fmt(thv.get('peak_reduction_db'), '.1f')})",
+                f"{row['inv_ms'][loop]:.3f}",
+                _fmt(row["stable"]),
+                "-"
+                if et is None
+                else f"{et['h2_reduction_pct']:.1f} % / {et['peak_reduction_db']:.1f} dB / "
+                f"{et['inv_ms'][loop]:.3f}",
+                f"K={ab['gain']:.2f}, zeta={ab['zeta_c']:.3f}, fc={ab['omega_c_hz']:.1f} Hz",
+            ]
+        )
+    if not rows:
+        return []
+    header = [
+        "law",
+        "source",
+        "deg",
+        "omega_par [Hz]",
+        "open-loop peak [dB]",
+        "H2 red. [%]",
+        "peak red. [dB]",
+        "1/Ms",
+        "stable",
+        "thesis Table-1 point here",
+        "absolute",
+    ]
+    return [
+        "## Table 2: effects of the tuned controllers on F -> z1 (thesis in brackets)",
+        "",
+        "H2 and peak reductions at the tuned (mean) parameters; last columns: the "
+        "thesis' Table 1 parameters evaluated on the same plant (H2 reduction / peak "
+        "reduction / 1/Ms), and the absolute parameters for the damper nodes. FRF "
+        "sources: band-limited H2, stability not checked.",
+        "",
+        _table(header, rows),
+        "",
+    ]
+
+
+def _md_crosschecks(c: ReportContent) -> list[str]:
+    rows = []
+    for r in c.results:
+        for x in c.crosschecks.get(_tag(r), ()):
+            rows.append(
+                [
+                    r.law.upper(),
+                    r.source_name,
+                    f"{x['deflection_deg']:g}",
+                    f"{x['h2_batch']:.6e}",
+                    f"{100 * x['h2_rel_diff_lyap']:+.1e} %",
+                    f"{100 * x['h2_rel_diff_integral']:+.1e} %",
+                    _fmt(x["h2_python_control_norm"], ".4e"),
+                    f"{x['inv_ms_batch']:.5f}",
+                    f"{x['inv_ms_stability_margins']:.5f}",
+                    f"{x['inv_ms_direct']:.5f}",
+                ]
+            )
+    if not rows:
+        return []
+    header = [
+        "law",
+        "source",
+        "deg",
+        "H2 batch",
+        "Lyapunov diff",
+        "integral diff",
+        "control.norm",
+        "1/Ms batch",
+        "stability_margins",
+        "direct",
+    ]
+    return [
+        "## Cross-checks of the optimum",
+        "",
+        "H2: batch route vs python-control `feedback` + scipy Lyapunov (balanced) and "
+        "vs frequency-domain integration; `control.norm(sys, 2)` as returned. "
+        "1/Ms of the leafspring-A loop: batch vs `stability_margins(frd, "
+        "returnall=True)` (min) vs direct min |1+L| (2000-point log FRD plus the "
+        "batch minimiser's frequency).",
+        "",
+        _table(header, rows),
+        "",
+    ]
+
+
+def _md_table_4(c: ReportContent) -> list[str]:
+    rows = [
+        [
+            row["law"].upper(),
+            row["source"],
+            row["label"],
+            str(tuple(row["params"])),
+            f"{row['deflection_deg']:g}",
+            f"{row['h2_reduction_pct']:.1f}",
+            f"{row['peak_reduction_db']:.1f}",
+            f"{row['inv_ms'][row['ms_loop']]:.3f}",
+            _fmt(row["stable"]),
+        ]
+        for row in c.table_4
+    ]
+    if not rows:
+        return []
+    header = [
+        "law",
+        "source",
+        "variation",
+        "(K/gm, zeta_c, omega_c/omega_par)",
+        "deg",
+        "H2 red. [%]",
+        "peak red. [dB]",
+        "1/Ms",
+        "stable",
+    ]
+    return [
+        "## Table 4: parameter variations evaluated on the plant",
+        "",
+        _table(header, rows),
+        "",
+    ]
+
+
+def _md_table_5(c: ReportContent) -> list[str]:
+    if not c.measured:
+        return []
+    rows5 = c.table_5
+    predicted = any(x["predicted_reduction_db"] is not None for x in rows5)
+    header = ["law", "deg", "omega_par [Hz]", "open-loop peak [dB]", "measured peak red. [dB]"]
+    if predicted:
+        header.append("predicted from open-loop FRF [dB]")
+
+    def thesis_of(x: dict[str, Any], key: str) -> str:
+        value = (x["thesis"] or {}).get(key)
+        return "" if value is None else f" ({_fmt(value, '.1f')})"
+
+    lines5 = []
+    for x in rows5:
+        measured_db = (
+            "UNSTABLE (rig tripped)"
+            if x["stable"] is False
+            else _fmt(x["peak_reduction_db"], ".1f")
+        )
+        line = [
+            str(x["law"]).upper(),
+            f"{x['deflection_deg']:g}",
+            f"{x['omega_par_hz']:.1f}{thesis_of(x, 'omega_par_hz')}",
+            f"{x['open_loop_db']:.1f}{thesis_of(x, 'open_loop_db')}",
+            measured_db + thesis_of(x, "peak_reduction_db"),
+        ]
+        if predicted:
+            line.append(_fmt(x["predicted_reduction_db"], ".1f"))
+        lines5.append(line)
+    return [
+        "## Table 5: measured effect of the tuned dampers (thesis' PPF figures in brackets)",
+        "",
+        _table(header, lines5),
+        "",
+    ]
+
+
+def report_markdown(content: ReportContent, figures: Sequence[str] = ()) -> str:
+    """Render the content as the markdown of ``report.md``.
+
+    Parameters
+    ----------
+    content : ReportContent
+        From :func:`report_response`.
+    figures : sequence of str
+        File names of the figures (from :func:`report_plot`) to list under "Figures".
+    """
+    md: list[str] = [f"# {content.title}", "", "## Method", "", _METHOD_TEXT, ""]
+    md += [f"- loop `{key}`: {text}" for key, text in LOOPS.items()]
+    md.append("")
+    md += _md_table_1(content)
+    md += _md_searches(content)
+    md += _md_table_2(content)
+    md += _md_crosschecks(content)
+    md += _md_table_4(content)
+    md += _md_table_5(content)
+    if content.with_plots:
+        md += ["## Figures", ""]
+        md += [f"- ![{name}]({name})" for name in figures]
+    md.append("")
+    return "\n".join(md)
+
+
+def report_json(content: ReportContent, files: Sequence[str] = ()) -> dict[str, Any]:
+    """Render the content as the (strict) JSON document of ``report.json``.
+
+    Non-finite floats become the strings ``"inf"``, ``"-inf"``, ``"nan"``; ``files`` is added as
+    the list of the paths written.
+    """
+    return _finite({**content.to_json(), "files": list(files)})
+
+
+_MEASURED_FIGURES = (
+    ("measured_F_z1.png", "open", "z1", "F", "measured F -> z1, dampers off (thesis figure 12)"),
+    (
+        "measured_V1a_V1b.png",
+        "open",
+        "V1b",
+        "V1a",
+        "measured V1a -> V1b, dampers off (thesis figure 13)",
+    ),
+    (
+        "measured_damped_F_z1.png",
+        "closed",
+        "z1",
+        "F",
+        "measured F -> z1 with the tuned damper (thesis figure 14; dotted: open loop)",
+    ),
+)
+
+
+def report_plot(content: ReportContent, folder: str | Path) -> list[Path]:
+    """Draw the report's figures (PNG) into ``folder``; return their paths in report order."""
+    out = Path(folder)
+    paths: list[Path] = []
+    for r in content.results:
+        for s in r.searches:
+            png = out / f"sensitivity_{_tag(r)}_{s.deflection_deg:g}deg.png"
+            _plot_sensitivity(png, r, s)
+            paths.append(png)
+    by_source: dict[str, dict[str, TuningResult]] = {}
+    for r in content.results:
+        by_source.setdefault(r.source_name, {})[r.law] = r
+    for name, by_law in by_source.items():
+        first = next(iter(by_law.values()))
+        for s in first.searches:
+            png = out / f"bode_F_z1_{name}_{s.deflection_deg:g}deg.png"
+            _plot_bode(png, by_law, s.deflection_deg)
+            paths.append(png)
+    if content.with_variations:
+        for r in content.results:
+            for s in r.searches:
+                png = out / f"variations_{_tag(r)}_{s.deflection_deg:g}deg.png"
+                _plot_variations(png, r, s.deflection_deg)
+                paths.append(png)
+    if content.measured:
+        for fname, which, o, i, ttl in _MEASURED_FIGURES:
+            if _plot_measured(out / fname, content.measured, which, o, i, ttl):
+                paths.append(out / fname)
+        for m in content.measured:
+            png = out / f"measured_variations_{m.deflection_deg:g}deg.png"
+            if _plot_measured_variations(png, m):
+                paths.append(png)
+    return paths
+
+
+def write_report(
+    folder: str | Path,
+    results: Sequence[TuningResult],
+    *,
+    measured: Sequence[MeasuredDeflection] | None = None,
+    plots: bool = True,
+    crosscheck: bool = True,
+    variations: bool = True,
+    title: str = "flexhinge damper tuning report",
+) -> dict[str, Any]:
+    """Write ``report.json``, ``report.md``, the grid arrays (``.npz``) and the PNG figures.
+
+    :func:`report_response` computes the content, :func:`report_markdown`,
+    :func:`report_json` and :func:`report_plot` render it; this writes the files.
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+        Output folder (created).
+    results : sequence of TuningResult
+        Tuning results (any laws and sources).
+    measured : sequence of MeasuredDeflection, optional
+        Identification results for Table 5 and figures 12-14.
+    plots, crosscheck, variations : bool
+        Write the figures; run the independent cross-checks of the optimum (model sources);
+        evaluate the thesis' Table 4 variations.
+    title : str
+        Report title.
+
+    Returns
+    -------
+    dict
+        The report's content (what ``report.json`` holds) plus ``files``: the paths written.
+    """
+    out = Path(folder)
+    if not results and not measured:
+        raise TuningInputError("write_report needs at least one TuningResult or measured record")
+    out.mkdir(parents=True, exist_ok=True)
+    content = report_response(
+        results,
+        measured=measured,
+        plots=plots,
+        crosscheck=crosscheck,
+        variations=variations,
+        title=title,
+    )
+    npz_files = []
+    for stem, arrays in content.grid_arrays.items():
+        npz = out / f"{stem}.npz"
+        np.savez_compressed(npz, **arrays)
+        npz_files.append(str(npz))
+    figures = report_plot(content, out) if plots else []
+    (out / "report.md").write_text(
+        report_markdown(content, [p.name for p in figures]), encoding="utf-8"
+    )
+    files = _file_order(content, npz_files, figures, plots)
+    files += [str(out / "report.md"), str(out / "report.json")]
+    report = {**content.to_json(), "files": files}
+    (out / "report.json").write_text(
+        json.dumps(report_json(content, files), indent=1), encoding="utf-8"
+    )
     return report
+
+
+def _file_order(
+    content: ReportContent, npz_files: list[str], figures: list[Path], plots: bool
+) -> list[str]:
+    """The files in the order the report lists them: each search's arrays followed by its
+    sensitivity figure, then the other figures."""
+    if not plots:
+        return list(npz_files)
+    n_sens = sum(len(r.searches) for r in content.results)
+    out: list[str] = []
+    for npz, png in zip(npz_files, figures[:n_sens], strict=True):
+        out += [npz, str(png)]
+    return out + [str(p) for p in figures[n_sens:]]

@@ -22,6 +22,11 @@ Method (thesis section "Optimal parameter tuning", DESIGN.md section 8):
   8.5 deg by default), then evaluated at every deflection (stability, 1/Ms, H2 and peak
   reductions).
 
+This module is the search and the evaluation of a point; the sources (:class:`ModelSource`,
+:class:`FrdSource`) live in :mod:`.sources`, the results (:class:`TuningResult`,
+:class:`DeflectionSearch`, :class:`PointEvaluation`) in :mod:`.results` and the window
+(:class:`Grid`) in :mod:`.grid`; all are importable from here as well.
+
 Public entry points: :func:`tune`, :func:`evaluate`, :func:`closed_loop_response`,
 :class:`ModelSource`, :class:`FrdSource`, :class:`Grid`.
 """
@@ -31,21 +36,15 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
-import control
 import numpy as np
 from scipy.optimize import minimize_scalar
 
 from flexhinge_control.resonant import TUNABLE_LAWS, check_law, to_absolute
 from flexhinge_tuning.closed_loop import (
     LOOPS,
-    SUB_INPUTS,
-    SUB_OUTPUTS,
-    SubPlant,
     closed_loop_batch,
     closed_loop_f_z1,
     h2_batch,
@@ -53,19 +52,12 @@ from flexhinge_tuning.closed_loop import (
     inv_ms_batch,
     inv_ms_from_response,
     inv_ms_grid,
-    sub_plant,
 )
 from flexhinge_tuning.errors import TuningInputError
-from flexhinge_tuning.plant_props import (
-    DEFAULT_PEAK_BAND_HZ,
-    GM_REFERENCE_SHAPE,
-    GainMargin,
-    PlantProperties,
-    frd_gain_margin,
-    model_gain_margin,
-    omega_par_from_response,
-    peak_in_band,
-)
+from flexhinge_tuning.grid import Grid
+from flexhinge_tuning.plant_props import peak_in_band
+from flexhinge_tuning.results import DeflectionSearch, PointEvaluation, TuningResult
+from flexhinge_tuning.sources import FrdSource, ModelSource, as_source
 from flexhinge_tuning.thesis import DEFLECTIONS_DEG
 
 __all__ = [
@@ -93,525 +85,6 @@ LAWS = TUNABLE_LAWS
 def _check_law(law: str) -> str:
     """The law check of :mod:`flexhinge_control.resonant`, raising :class:`TuningInputError`."""
     return check_law(law, TUNABLE_LAWS, TuningInputError)
-
-
-# -- grid --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Grid:
-    """The search window and its resolution (linear spacing on every axis).
-
-    Parameters
-    ----------
-    n : int or tuple of 3 int
-        Points per axis ``(K/gm, zeta_c, omega_c/omega_par)``; an int means the same on all.
-    gain_ratio, zeta, freq_ratio : tuple of 2 float
-        ``(lo, hi)`` of each axis (thesis eqs. 4-6 by default).
-    """
-
-    n: int | tuple[int, int, int] = 21
-    gain_ratio: tuple[float, float] = (0.3, 1.0)
-    zeta: tuple[float, float] = (0.01, 0.5)
-    freq_ratio: tuple[float, float] = (1.0, 3.0)
-
-    def __post_init__(self) -> None:
-        n = self.n
-        if isinstance(n, (int, np.integer)):
-            n = (int(n),) * 3
-        n = tuple(int(v) for v in n)
-        if len(n) != 3:
-            raise TuningInputError(f"grid n must be an int or 3 ints, got {self.n!r}")
-        object.__setattr__(self, "n", n)
-        for name, (lo, hi), k in zip(
-            ("gain_ratio", "zeta", "freq_ratio"),
-            (self.gain_ratio, self.zeta, self.freq_ratio),
-            n,
-            strict=True,
-        ):
-            if k < 1:
-                raise TuningInputError(f"empty grid window: {name} has {k} points (needs >= 1)")
-            if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-                raise TuningInputError(
-                    f"empty grid window: {name} = ({lo:g}, {hi:g}) needs finite lo <= hi"
-                )
-            if lo <= 0:
-                raise TuningInputError(f"grid window {name} = ({lo:g}, {hi:g}) must be > 0")
-            if k == 1 and lo != hi:
-                raise TuningInputError(
-                    f"grid {name} has 1 point but a window ({lo:g}, {hi:g}): "
-                    "give lo == hi or more points"
-                )
-
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        """``(nK, nzeta, nomega)``."""
-        return self.n  # type: ignore[return-value]
-
-    @property
-    def size(self) -> int:
-        """Number of grid points."""
-        a, b, c = self.shape
-        return a * b * c
-
-    def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The three axes (normalised values)."""
-        nk, nz, nw = self.shape
-        return (
-            np.linspace(*self.gain_ratio, nk),
-            np.linspace(*self.zeta, nz),
-            np.linspace(*self.freq_ratio, nw),
-        )
-
-    def points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Flattened ``(K/gm, zeta, ratio)`` of all points, C order over :attr:`shape`."""
-        kk, zz, ww = np.meshgrid(*self.axes(), indexing="ij")
-        return kk.ravel(), zz.ravel(), ww.ravel()
-
-    def window_corners(self) -> tuple[tuple[float, float], ...]:
-        """The four ``(zeta, ratio)`` corners of the shape window."""
-        return tuple((z, w) for z in self.zeta for w in self.freq_ratio)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able description."""
-        return {
-            "n": list(self.shape),
-            "gain_ratio": list(self.gain_ratio),
-            "zeta": list(self.zeta),
-            "freq_ratio": list(self.freq_ratio),
-        }
-
-
-# -- sources -----------------------------------------------------------------------------------
-
-
-class ModelSource:
-    """A plant model as tuning source (a calibration name, file, or PlantModel object).
-
-    Parameters
-    ----------
-    model : str, pathlib.Path or PlantModel
-        ``"model"`` / ``"rig"``, a ``.toml`` / ``.npz`` / ``.mat`` file, or a loaded model.
-    name : str, optional
-        Name in reports (default: the model's).
-    gm_reference : tuple of float
-        Reference shape of a shape-dependent gain margin (see :mod:`.plant_props`).
-    gm : float or mapping, optional
-        Override gm (one value, or per deflection).
-    """
-
-    kind = "model"
-
-    def __init__(
-        self,
-        model: Any,
-        *,
-        name: str | None = None,
-        gm_reference: tuple[float, float] = GM_REFERENCE_SHAPE,
-        gm: float | Mapping[float, float] | None = None,
-    ) -> None:
-        if isinstance(model, (str, Path)):
-            from flexhinge_plant.plant_model import load_model
-
-            model = load_model(model)
-        for attr in ("matrices", "frequency_response", "parasitic_frequency_hz"):
-            if not hasattr(model, attr):
-                raise TuningInputError(f"model source needs a PlantModel (missing .{attr})")
-        self.model = model
-        self.name = name or str(getattr(model, "name", "model"))
-        self.gm_reference = gm_reference
-        self._gm_override = gm
-        self._plants: dict[float, SubPlant] = {}
-        self._props: dict[tuple[float, str], PlantProperties] = {}
-
-    def _check_deflection(self, deg: float) -> float:
-        lo, hi = self.model.deflection_range_deg
-        deg = float(deg)
-        if not lo - 1e-9 <= deg <= hi + 1e-9:
-            raise TuningInputError(
-                f"deflection {deg:g} deg is outside the model's range [{lo:g}, {hi:g}] deg"
-            )
-        return deg
-
-    def sub_plant(self, deg: float) -> SubPlant:
-        """The well-conditioned 3x3 sub-plant at a deflection (cached)."""
-        deg = self._check_deflection(deg)
-        if deg not in self._plants:
-            self._plants[deg] = sub_plant(*self.model.matrices(deg))
-        return self._plants[deg]
-
-    def response(self, deg: float, freq_hz: np.ndarray) -> np.ndarray:
-        """Exact 3x3 response ``[z1, V1b, V2b] x [F, V1a, V2a]`` (the model's own evaluation)."""
-        deg = self._check_deflection(deg)
-        full = self.model.frequency_response(deg, np.asarray(freq_hz, dtype=float))
-        return full[np.ix_([1, 3, 4], [1, 2, 3])]
-
-    def properties(self, deg: float, law: str, corners=()) -> PlantProperties:
-        """``omega_par`` and ``gm`` at a deflection for a law (cached)."""
-        deg = self._check_deflection(deg)
-        key = (deg, law)
-        if key not in self._props:
-            fpar = float(self.model.parasitic_frequency_hz(deg))
-            sp = self.sub_plant(deg)
-            f_max = max(20_000.0, 20.0 * float(np.abs(sp.poles).max()) / (2 * math.pi))
-            override = self._gm_override
-            if override is not None:
-                val = override[deg] if isinstance(override, Mapping) else float(override)
-                gm = GainMargin(float(val), math.nan, law, *self.gm_reference, math.nan, "given")
-            else:
-                gm = model_gain_margin(
-                    lambda f: sp.entry_response(1, 1, f),
-                    law,
-                    fpar,
-                    reference=self.gm_reference,
-                    corners=tuple(corners),
-                    f_max_hz=f_max,
-                )
-            if not (math.isfinite(gm.value) and gm.value > 0):
-                raise TuningInputError(
-                    f"the leafspring-A gain margin for {law.upper()} at {deg:g} deg is "
-                    f"{gm.value}: K/gm is undefined (an RFC loop needs actuator-channel lag in "
-                    "the model, DESIGN.md section 8); pass gm explicitly"
-                )
-            self._props[key] = PlantProperties(deg, fpar, gm)
-        return self._props[key]
-
-
-def _frd_block(frd: Any, deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """(freq_hz, G (3,3,nf)) of the sub-plant channels from a named FRD (or FrfEstimate)."""
-    if hasattr(frd, "frd") and not isinstance(frd, control.FrequencyResponseData):
-        frd = frd.frd
-    if not isinstance(frd, control.FrequencyResponseData):
-        raise TuningInputError(
-            f"FRF data at {deg:g} deg must be a control."
-            f"FrequencyResponseData, got {type(frd).__name__}"
-        )
-    ins, outs = list(frd.input_labels), list(frd.output_labels)
-    missing = [
-        f"{i}->{o}" for o in SUB_OUTPUTS for i in SUB_INPUTS if i not in ins or o not in outs
-    ]
-    if missing:
-        raise TuningInputError(
-            f"FRF-based tuning at {deg:g} deg needs the responses from F, V1a and V2a to z1, "
-            f"V1b and V2b (one identification per input); missing: {', '.join(missing)}"
-        )
-    data = np.asarray(frd.frdata)
-    g = data[np.ix_([outs.index(o) for o in SUB_OUTPUTS], [ins.index(i) for i in SUB_INPUTS])]
-    bad = [
-        f"{SUB_INPUTS[i]}->{SUB_OUTPUTS[o]}"
-        for o in range(3)
-        for i in range(3)
-        if not np.all(np.isfinite(g[o, i]))
-    ]
-    if bad:
-        raise TuningInputError(
-            f"FRF data at {deg:g} deg has NaN/inf entries in "
-            f"{', '.join(bad)} (an input was not identified?)"
-        )
-    f = np.asarray(frd.omega, dtype=float) / (2 * math.pi)
-    if f.size < 8:
-        raise TuningInputError(f"FRF data at {deg:g} deg has only {f.size} frequencies")
-    return f, g
-
-
-class FrdSource:
-    """Measured (or simulated) FRF data as tuning source: no model involved.
-
-    Parameters
-    ----------
-    data : mapping
-        Deflection (deg) -> ``control.FrequencyResponseData`` (or an
-        :class:`~flexhinge_tuning.frf.FrfEstimate`) with inputs including ``F, V1a, V2a`` and
-        outputs including ``z1, V1b, V2b`` (e.g. the 5x4 of :func:`~.frf.assemble_frd`).
-    name : str
-        Name in reports.
-    band_hz : tuple of float
-        Band searched for the parasitic peak.
-    gm : float or mapping, optional
-        Gain margin (one value or per deflection); required for RFC.
-    dc_gain : float or mapping, optional
-        V1a -> V1b DC gain for the PPF margin (default: extrapolated from the data).
-    omega_par_hz : mapping, optional
-        Override the parasitic frequency per deflection.
-    h2_band_hz : tuple of float, optional
-        Restrict the H2 integration to a band (default: all data).
-    """
-
-    kind = "frd"
-
-    def __init__(
-        self,
-        data: Mapping[float, Any],
-        *,
-        name: str = "measured",
-        band_hz: tuple[float, float] = DEFAULT_PEAK_BAND_HZ,
-        gm: float | Mapping[float, float] | None = None,
-        dc_gain: float | Mapping[float, float] | None = None,
-        omega_par_hz: Mapping[float, float] | None = None,
-        h2_band_hz: tuple[float, float] | None = None,
-    ) -> None:
-        if not data:
-            raise TuningInputError("FRF source needs data for at least one deflection")
-        self.name = name
-        self.band_hz = band_hz
-        self.h2_band_hz = h2_band_hz
-        self._gm = gm
-        self._dc = dc_gain
-        self._fpar = dict(omega_par_hz or {})
-        self._data = {float(k): v for k, v in data.items()}
-        self._blocks: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        self._props: dict[tuple[float, str], PlantProperties] = {}
-
-    def _key(self, deg: float) -> float:
-        for k in self._data:
-            if abs(k - float(deg)) < 1e-6:
-                return k
-        have = ", ".join(f"{k:g}" for k in sorted(self._data))
-        raise TuningInputError(f"no FRF data for {float(deg):g} deg (have: {have} deg)")
-
-    @staticmethod
-    def _pick(value: Any, deg: float) -> Any:
-        if value is None or not isinstance(value, Mapping):
-            return value
-        for k, v in value.items():
-            if abs(float(k) - deg) < 1e-6:
-                return v
-        return None
-
-    def block(self, deg: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(freq_hz, G)`` with ``G`` (3, 3, nf) ``[z1, V1b, V2b] x [F, V1a, V2a]``."""
-        k = self._key(deg)
-        if k not in self._blocks:
-            self._blocks[k] = _frd_block(self._data[k], k)
-        return self._blocks[k]
-
-    def h2_weights(self, deg: float) -> np.ndarray:
-        """Trapezoid weights (rad/s) of the H2 integral on the data frequencies."""
-        f, _ = self.block(deg)
-        w = 2 * math.pi * f
-        sel = np.ones(f.size, dtype=bool)
-        if self.h2_band_hz is not None:
-            sel = (f >= self.h2_band_hz[0]) & (f <= self.h2_band_hz[1])
-            if sel.sum() < 2:
-                raise TuningInputError(f"no FRF data inside h2_band_hz {self.h2_band_hz}")
-        wt = np.zeros(f.size)
-        idx = np.nonzero(sel)[0]
-        dw = np.diff(w[idx])
-        wt[idx[:-1]] += 0.5 * dw
-        wt[idx[1:]] += 0.5 * dw
-        return wt
-
-    def properties(self, deg: float, law: str, corners=()) -> PlantProperties:
-        """``omega_par`` and ``gm`` from the data (gm for RFC must be given)."""
-        k = self._key(deg)
-        key = (k, law)
-        if key not in self._props:
-            f, g = self.block(k)
-            fpar = self._pick(self._fpar, k)
-            if fpar is None:
-                fpar = omega_par_from_response(f, g[0, 0], g[1, 1], self.band_hz)
-            given = self._pick(self._gm, k)
-            if given is not None:
-                gm = GainMargin(float(given), math.nan, law, *GM_REFERENCE_SHAPE, math.nan, "given")
-            else:
-                gm = frd_gain_margin(f, g[1, 1], law, float(fpar), dc_gain=self._pick(self._dc, k))
-            if not (math.isfinite(gm.value) and gm.value > 0):
-                raise TuningInputError(
-                    f"gain margin from the FRF data at {k:g} deg is {gm.value}; pass gm explicitly"
-                )
-            self._props[key] = PlantProperties(k, float(fpar), gm)
-        return self._props[key]
-
-
-def as_source(source: Any) -> ModelSource | FrdSource:
-    """Wrap a model name / file / PlantModel or a mapping of FRDs into a tuning source."""
-    if isinstance(source, (ModelSource, FrdSource)):
-        return source
-    if isinstance(source, Mapping):
-        return FrdSource(source)
-    return ModelSource(source)
-
-
-# -- results -----------------------------------------------------------------------------------
-
-
-@dataclass
-class DeflectionSearch:
-    """The grid search at one deflection.
-
-    Arrays are shaped like :attr:`Grid.shape` ``(nK, nzeta, nomega)``; ``h2`` is ``inf`` where the
-    closed loop is unstable or ill-posed.
-    """
-
-    deflection_deg: float
-    omega_par_hz: float
-    gm: GainMargin
-    h2_open: float
-    h2: np.ndarray
-    inv_ms: np.ndarray
-    stable: np.ndarray
-    feasible: np.ndarray
-    minimiser: tuple[float, float, float]
-    minimiser_index: tuple[int, int, int]
-    h2_min: float
-    region: np.ndarray
-    n_fallback: int = 0
-    stability_checked: bool = True
-    realisation: str = ""
-
-    @property
-    def h2_ratio(self) -> np.ndarray:
-        """``h2 / h2_open``."""
-        return self.h2 / self.h2_open
-
-    def summary(self) -> dict[str, Any]:
-        """JSON-able summary (no arrays)."""
-        return {
-            "deflection_deg": self.deflection_deg,
-            "omega_par_hz": self.omega_par_hz,
-            "gm": self.gm.value,
-            "gm_frequency_hz": self.gm.frequency_hz,
-            "gm_spread": self.gm.spread,
-            "gm_source": self.gm.source,
-            "h2_open": self.h2_open,
-            "h2_min": self.h2_min,
-            "h2_min_reduction_pct": 100.0 * (1.0 - self.h2_min / self.h2_open),
-            "minimiser": list(self.minimiser),
-            "n_points": int(self.h2.size),
-            "n_stable": int(self.stable.sum()),
-            "n_feasible": int(self.feasible.sum()),
-            "n_region": int(self.region.sum()),
-            "n_lyapunov_fallback": self.n_fallback,
-            "stability_checked": self.stability_checked,
-            "realisation": self.realisation,
-        }
-
-
-@dataclass
-class PointEvaluation:
-    """Closed-loop figures at one parameter point and deflection."""
-
-    deflection_deg: float
-    law: str
-    gain_ratio: float
-    zeta: float
-    freq_ratio: float
-    gain: float
-    omega_c_hz: float
-    omega_par_hz: float
-    gm: float
-    stable: bool | None
-    max_pole_real: float
-    h2: float
-    h2_open: float
-    h2_check: float
-    h2_check_route: str
-    peak_open_db: float
-    peak_open_hz: float
-    peak_closed_db: float
-    peak_closed_hz: float
-    inv_ms: dict[str, float]
-    inv_ms_hz: dict[str, float]
-    ms_loop: str
-    ms_min: float
-
-    @property
-    def h2_reduction(self) -> float:
-        """``1 - h2 / h2_open``."""
-        return 1.0 - self.h2 / self.h2_open
-
-    @property
-    def peak_reduction_db(self) -> float:
-        """Open-loop minus closed-loop F -> z1 peak (dB)."""
-        return self.peak_open_db - self.peak_closed_db
-
-    @property
-    def feasible(self) -> bool:
-        """Stable (or unchecked) and ``1/Ms >= ms_min`` on the chosen loop."""
-        return (self.stable is not False) and self.inv_ms[self.ms_loop] >= self.ms_min
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able form."""
-        out = {k: v for k, v in self.__dict__.items()}
-        out["h2_reduction_pct"] = 100.0 * self.h2_reduction
-        out["peak_reduction_db"] = self.peak_reduction_db
-        out["feasible"] = self.feasible
-        return out
-
-
-@dataclass
-class TuningResult:
-    """Result of :func:`tune`.
-
-    Attributes
-    ----------
-    law : str
-        ``'ppf'`` or ``'rfc'``.
-    source_name, source_kind : str
-        Where the plant came from (``'model'`` or ``'frd'``).
-    grid : Grid
-        The grid.
-    ms_min, ms_loop, region_tol : float, str, float
-        Constraint and optimal-region settings.
-    searches : tuple of DeflectionSearch
-        One per deflection.
-    optimum : tuple of float
-        Mean of the per-deflection minimisers ``(K/gm, zeta_c, omega_c/omega_par)``.
-    evaluations : tuple of PointEvaluation
-        The optimum evaluated at every deflection.
-    elapsed_s : float
-        Wall time of the search.
-    """
-
-    law: str
-    source_name: str
-    source_kind: str
-    grid: Grid
-    ms_min: float
-    ms_loop: str
-    region_tol: float
-    searches: tuple[DeflectionSearch, ...]
-    optimum: tuple[float, float, float]
-    evaluations: tuple[PointEvaluation, ...]
-    elapsed_s: float
-    source: Any = field(default=None, repr=False)
-    notes: tuple[str, ...] = ()
-
-    @property
-    def deflections(self) -> tuple[float, ...]:
-        """The deflections searched."""
-        return tuple(s.deflection_deg for s in self.searches)
-
-    @property
-    def n_evaluations(self) -> int:
-        """Closed-loop evaluations done."""
-        return sum(s.h2.size for s in self.searches)
-
-    def absolute_parameters(self, deflection_deg: float) -> tuple[float, float, float]:
-        """``(K, zeta_c, omega_c_hz)`` of the optimum at a searched deflection."""
-        for e in self.evaluations:
-            if abs(e.deflection_deg - deflection_deg) < 1e-9:
-                return e.gain, e.zeta, e.omega_c_hz
-        raise TuningInputError(f"{deflection_deg:g} deg was not searched")
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able summary (grid arrays excluded)."""
-        return {
-            "law": self.law,
-            "source": self.source_name,
-            "source_kind": self.source_kind,
-            "grid": self.grid.to_dict(),
-            "ms_min": self.ms_min,
-            "ms_loop": self.ms_loop,
-            "ms_loop_description": LOOPS[self.ms_loop],
-            "region_tol": self.region_tol,
-            "optimum": list(self.optimum),
-            "searches": [s.summary() for s in self.searches],
-            "evaluations": [e.to_dict() for e in self.evaluations],
-            "elapsed_s": self.elapsed_s,
-            "n_evaluations": self.n_evaluations,
-            "notes": list(self.notes),
-        }
 
 
 # -- progress ----------------------------------------------------------------------------------
@@ -739,6 +212,21 @@ def evaluate(
     k, _, fc = to_absolute(r, z, q, gm=gm, omega_par_hz=fpar)
     wc = 2 * math.pi * fc
     inv_ms, inv_ms_hz = _inv_ms_all(src, deg, law, k, z, wc)
+    common: dict[str, Any] = dict(
+        deflection_deg=deg,
+        law=law,
+        gain_ratio=r,
+        zeta=z,
+        freq_ratio=q,
+        gain=k,
+        omega_c_hz=fc,
+        omega_par_hz=fpar,
+        gm=gm,
+        inv_ms=inv_ms,
+        inv_ms_hz=inv_ms_hz,
+        ms_loop=ms_loop,
+        ms_min=ms_min,
+    )
     if src.kind == "model":
         sp = src.sub_plant(deg)
         a, b, c, d, ok = closed_loop_batch(sp, law, np.array([k]), np.array([z]), np.array([wc]))
@@ -753,29 +241,17 @@ def evaluate(
         else:
             pk_c, f_c = math.inf, math.nan
         return PointEvaluation(
-            deg,
-            law,
-            r,
-            z,
-            q,
-            k,
-            fc,
-            fpar,
-            gm,
-            stable,
-            float(max_re[0]),
-            h2_cl,
-            h2_open,
-            h2_chk,
-            "scipy solve_continuous_lyapunov (balanced closed loop)",
-            pk_o,
-            f_o,
-            pk_c,
-            f_c,
-            inv_ms,
-            inv_ms_hz,
-            ms_loop,
-            ms_min,
+            **common,
+            stable=stable,
+            max_pole_real=float(max_re[0]),
+            h2=h2_cl,
+            h2_open=h2_open,
+            h2_check=h2_chk,
+            h2_check_route="scipy solve_continuous_lyapunov (balanced closed loop)",
+            peak_open_db=pk_o,
+            peak_open_hz=f_o,
+            peak_closed_db=pk_c,
+            peak_closed_hz=f_c,
         )
     f, g = src.block(deg)
     wts = src.h2_weights(deg)
@@ -786,29 +262,17 @@ def evaluate(
     f_o, pk_o = peak_in_band(f, g[0, 0], band)
     f_c, pk_c = peak_in_band(f, h, band)
     return PointEvaluation(
-        deg,
-        law,
-        r,
-        z,
-        q,
-        k,
-        fc,
-        fpar,
-        gm,
-        None,
-        math.nan,
-        h2_cl,
-        h2_open,
-        math.nan,
-        "",
-        pk_o,
-        f_o,
-        pk_c,
-        f_c,
-        inv_ms,
-        inv_ms_hz,
-        ms_loop,
-        ms_min,
+        **common,
+        stable=None,
+        max_pole_real=math.nan,
+        h2=h2_cl,
+        h2_open=h2_open,
+        h2_check=math.nan,
+        h2_check_route="",
+        peak_open_db=pk_o,
+        peak_open_hz=f_o,
+        peak_closed_db=pk_c,
+        peak_closed_hz=f_c,
     )
 
 
@@ -919,21 +383,21 @@ def _search(
     shape = grid.shape
     idx = tuple(int(v) for v in np.unravel_index(i, shape))
     return DeflectionSearch(
-        deg,
-        fpar,
-        props.gm,
-        float(h2_open),
-        h2.reshape(shape),
-        inv_ms.reshape(shape),
-        stable.reshape(shape),
-        feasible.reshape(shape),
-        (float(kr[i]), float(zz[i]), float(wr[i])),
-        idx,
-        h2_min,
-        region.reshape(shape),
-        n_fallback,
-        src.kind == "model",
-        realisation,
+        deflection_deg=deg,
+        omega_par_hz=fpar,
+        gm=props.gm,
+        h2_open=float(h2_open),
+        h2=h2.reshape(shape),
+        inv_ms=inv_ms.reshape(shape),
+        stable=stable.reshape(shape),
+        feasible=feasible.reshape(shape),
+        minimiser=(float(kr[i]), float(zz[i]), float(wr[i])),
+        minimiser_index=idx,
+        h2_min=h2_min,
+        region=region.reshape(shape),
+        n_fallback=n_fallback,
+        stability_checked=src.kind == "model",
+        realisation=realisation,
     )
 
 
@@ -1044,17 +508,17 @@ def tune(
                 f"{e.deflection_deg:g} deg ({e.inv_ms[ms_loop]:.3f})"
             )
     return TuningResult(
-        law,
-        src.name,
-        src.kind,
-        grid,
-        ms_min,
-        ms_loop,
-        region_tol,
-        tuple(searches),
-        optimum,
-        evaluations,  # type: ignore[arg-type]
-        time.perf_counter() - t0,
-        src,
-        tuple(notes),
+        law=law,
+        source_name=src.name,
+        source_kind=src.kind,
+        grid=grid,
+        ms_min=ms_min,
+        ms_loop=ms_loop,
+        region_tol=region_tol,
+        searches=tuple(searches),
+        optimum=optimum,  # type: ignore[arg-type]
+        evaluations=evaluations,
+        elapsed_s=time.perf_counter() - t0,
+        source=src,
+        notes=tuple(notes),
     )

@@ -1,0 +1,277 @@
+"""Tuning sources: a plant model or measured FRF data, and the properties taken from them.
+
+A source gives the tuner what it needs at a deflection: the 3x3 sub-plant ``[F, V1a, V2a] ->
+[z1, V1b, V2b]`` (as a realisation, :class:`ModelSource`, or as response data, :class:`FrdSource`)
+and the plant properties that normalise the law (``omega_par`` and ``gm``, :mod:`.plant_props`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import control
+import numpy as np
+
+from flexhinge_tuning.closed_loop import SUB_INPUTS, SUB_OUTPUTS, SubPlant, sub_plant
+from flexhinge_tuning.errors import TuningInputError
+from flexhinge_tuning.plant_props import (
+    DEFAULT_PEAK_BAND_HZ,
+    GM_REFERENCE_SHAPE,
+    GainMargin,
+    PlantProperties,
+    frd_gain_margin,
+    model_gain_margin,
+    omega_par_from_response,
+)
+
+__all__ = ["FrdSource", "ModelSource", "as_source"]
+
+
+class ModelSource:
+    """A plant model as tuning source (a calibration name, file, or PlantModel object).
+
+    Parameters
+    ----------
+    model : str, pathlib.Path or PlantModel
+        ``"model"`` / ``"rig"``, a ``.toml`` / ``.npz`` / ``.mat`` file, or a loaded model.
+    name : str, optional
+        Name in reports (default: the model's).
+    gm_reference : tuple of float
+        Reference shape of a shape-dependent gain margin (see :mod:`.plant_props`).
+    gm : float or mapping, optional
+        Override gm (one value, or per deflection).
+    """
+
+    kind = "model"
+
+    def __init__(
+        self,
+        model: Any,
+        *,
+        name: str | None = None,
+        gm_reference: tuple[float, float] = GM_REFERENCE_SHAPE,
+        gm: float | Mapping[float, float] | None = None,
+    ) -> None:
+        if isinstance(model, (str, Path)):
+            from flexhinge_plant.plant_model import load_model
+
+            model = load_model(model)
+        for attr in ("matrices", "frequency_response", "parasitic_frequency_hz"):
+            if not hasattr(model, attr):
+                raise TuningInputError(f"model source needs a PlantModel (missing .{attr})")
+        self.model = model
+        self.name = name or str(getattr(model, "name", "model"))
+        self.gm_reference = gm_reference
+        self._gm_override = gm
+        self._plants: dict[float, SubPlant] = {}
+        self._props: dict[tuple[float, str], PlantProperties] = {}
+
+    def _check_deflection(self, deg: float) -> float:
+        lo, hi = self.model.deflection_range_deg
+        deg = float(deg)
+        if not lo - 1e-9 <= deg <= hi + 1e-9:
+            raise TuningInputError(
+                f"deflection {deg:g} deg is outside the model's range [{lo:g}, {hi:g}] deg"
+            )
+        return deg
+
+    def sub_plant(self, deg: float) -> SubPlant:
+        """The well-conditioned 3x3 sub-plant at a deflection (cached)."""
+        deg = self._check_deflection(deg)
+        if deg not in self._plants:
+            self._plants[deg] = sub_plant(*self.model.matrices(deg))
+        return self._plants[deg]
+
+    def response(self, deg: float, freq_hz: np.ndarray) -> np.ndarray:
+        """Exact 3x3 response ``[z1, V1b, V2b] x [F, V1a, V2a]`` (the model's own evaluation)."""
+        deg = self._check_deflection(deg)
+        full = self.model.frequency_response(deg, np.asarray(freq_hz, dtype=float))
+        return full[np.ix_([1, 3, 4], [1, 2, 3])]
+
+    def properties(self, deg: float, law: str, corners=()) -> PlantProperties:
+        """``omega_par`` and ``gm`` at a deflection for a law (cached)."""
+        deg = self._check_deflection(deg)
+        key = (deg, law)
+        if key not in self._props:
+            fpar = float(self.model.parasitic_frequency_hz(deg))
+            sp = self.sub_plant(deg)
+            f_max = max(20_000.0, 20.0 * float(np.abs(sp.poles).max()) / (2 * math.pi))
+            override = self._gm_override
+            if override is not None:
+                val = override[deg] if isinstance(override, Mapping) else float(override)
+                gm = GainMargin(float(val), math.nan, law, *self.gm_reference, math.nan, "given")
+            else:
+                gm = model_gain_margin(
+                    lambda f: sp.entry_response(1, 1, f),
+                    law,
+                    fpar,
+                    reference=self.gm_reference,
+                    corners=tuple(corners),
+                    f_max_hz=f_max,
+                )
+            if not (math.isfinite(gm.value) and gm.value > 0):
+                raise TuningInputError(
+                    f"the leafspring-A gain margin for {law.upper()} at {deg:g} deg is "
+                    f"{gm.value}: K/gm is undefined (an RFC loop needs actuator-channel lag in "
+                    "the model, DESIGN.md section 8); pass gm explicitly"
+                )
+            self._props[key] = PlantProperties(deg, fpar, gm)
+        return self._props[key]
+
+
+def _frd_block(frd: Any, deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(freq_hz, G (3,3,nf)) of the sub-plant channels from a named FRD (or FrfEstimate)."""
+    if hasattr(frd, "frd") and not isinstance(frd, control.FrequencyResponseData):
+        frd = frd.frd
+    if not isinstance(frd, control.FrequencyResponseData):
+        raise TuningInputError(
+            f"FRF data at {deg:g} deg must be a control."
+            f"FrequencyResponseData, got {type(frd).__name__}"
+        )
+    ins, outs = list(frd.input_labels), list(frd.output_labels)
+    missing = [
+        f"{i}->{o}" for o in SUB_OUTPUTS for i in SUB_INPUTS if i not in ins or o not in outs
+    ]
+    if missing:
+        raise TuningInputError(
+            f"FRF-based tuning at {deg:g} deg needs the responses from F, V1a and V2a to z1, "
+            f"V1b and V2b (one identification per input); missing: {', '.join(missing)}"
+        )
+    data = np.asarray(frd.frdata)
+    g = data[np.ix_([outs.index(o) for o in SUB_OUTPUTS], [ins.index(i) for i in SUB_INPUTS])]
+    bad = [
+        f"{SUB_INPUTS[i]}->{SUB_OUTPUTS[o]}"
+        for o in range(3)
+        for i in range(3)
+        if not np.all(np.isfinite(g[o, i]))
+    ]
+    if bad:
+        raise TuningInputError(
+            f"FRF data at {deg:g} deg has NaN/inf entries in "
+            f"{', '.join(bad)} (an input was not identified?)"
+        )
+    f = np.asarray(frd.omega, dtype=float) / (2 * math.pi)
+    if f.size < 8:
+        raise TuningInputError(f"FRF data at {deg:g} deg has only {f.size} frequencies")
+    return f, g
+
+
+class FrdSource:
+    """Measured (or simulated) FRF data as tuning source: no model involved.
+
+    Parameters
+    ----------
+    data : mapping
+        Deflection (deg) -> ``control.FrequencyResponseData`` (or an
+        :class:`~flexhinge_tuning.frf.FrfEstimate`) with inputs including ``F, V1a, V2a`` and
+        outputs including ``z1, V1b, V2b`` (e.g. the 5x4 of :func:`~.frf.assemble_frd`).
+    name : str
+        Name in reports.
+    band_hz : tuple of float
+        Band searched for the parasitic peak.
+    gm : float or mapping, optional
+        Gain margin (one value or per deflection); required for RFC.
+    dc_gain : float or mapping, optional
+        V1a -> V1b DC gain for the PPF margin (default: extrapolated from the data).
+    omega_par_hz : mapping, optional
+        Override the parasitic frequency per deflection.
+    h2_band_hz : tuple of float, optional
+        Restrict the H2 integration to a band (default: all data).
+    """
+
+    kind = "frd"
+
+    def __init__(
+        self,
+        data: Mapping[float, Any],
+        *,
+        name: str = "measured",
+        band_hz: tuple[float, float] = DEFAULT_PEAK_BAND_HZ,
+        gm: float | Mapping[float, float] | None = None,
+        dc_gain: float | Mapping[float, float] | None = None,
+        omega_par_hz: Mapping[float, float] | None = None,
+        h2_band_hz: tuple[float, float] | None = None,
+    ) -> None:
+        if not data:
+            raise TuningInputError("FRF source needs data for at least one deflection")
+        self.name = name
+        self.band_hz = band_hz
+        self.h2_band_hz = h2_band_hz
+        self._gm = gm
+        self._dc = dc_gain
+        self._fpar = dict(omega_par_hz or {})
+        self._data = {float(k): v for k, v in data.items()}
+        self._blocks: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._props: dict[tuple[float, str], PlantProperties] = {}
+
+    def _key(self, deg: float) -> float:
+        for k in self._data:
+            if abs(k - float(deg)) < 1e-6:
+                return k
+        have = ", ".join(f"{k:g}" for k in sorted(self._data))
+        raise TuningInputError(f"no FRF data for {float(deg):g} deg (have: {have} deg)")
+
+    @staticmethod
+    def _pick(value: Any, deg: float) -> Any:
+        if value is None or not isinstance(value, Mapping):
+            return value
+        for k, v in value.items():
+            if abs(float(k) - deg) < 1e-6:
+                return v
+        return None
+
+    def block(self, deg: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(freq_hz, G)`` with ``G`` (3, 3, nf) ``[z1, V1b, V2b] x [F, V1a, V2a]``."""
+        k = self._key(deg)
+        if k not in self._blocks:
+            self._blocks[k] = _frd_block(self._data[k], k)
+        return self._blocks[k]
+
+    def h2_weights(self, deg: float) -> np.ndarray:
+        """Trapezoid weights (rad/s) of the H2 integral on the data frequencies."""
+        f, _ = self.block(deg)
+        w = 2 * math.pi * f
+        sel = np.ones(f.size, dtype=bool)
+        if self.h2_band_hz is not None:
+            sel = (f >= self.h2_band_hz[0]) & (f <= self.h2_band_hz[1])
+            if sel.sum() < 2:
+                raise TuningInputError(f"no FRF data inside h2_band_hz {self.h2_band_hz}")
+        wt = np.zeros(f.size)
+        idx = np.nonzero(sel)[0]
+        dw = np.diff(w[idx])
+        wt[idx[:-1]] += 0.5 * dw
+        wt[idx[1:]] += 0.5 * dw
+        return wt
+
+    def properties(self, deg: float, law: str, corners=()) -> PlantProperties:
+        """``omega_par`` and ``gm`` from the data (gm for RFC must be given)."""
+        k = self._key(deg)
+        key = (k, law)
+        if key not in self._props:
+            f, g = self.block(k)
+            fpar = self._pick(self._fpar, k)
+            if fpar is None:
+                fpar = omega_par_from_response(f, g[0, 0], g[1, 1], self.band_hz)
+            given = self._pick(self._gm, k)
+            if given is not None:
+                gm = GainMargin(float(given), math.nan, law, *GM_REFERENCE_SHAPE, math.nan, "given")
+            else:
+                gm = frd_gain_margin(f, g[1, 1], law, float(fpar), dc_gain=self._pick(self._dc, k))
+            if not (math.isfinite(gm.value) and gm.value > 0):
+                raise TuningInputError(
+                    f"gain margin from the FRF data at {k:g} deg is {gm.value}; pass gm explicitly"
+                )
+            self._props[key] = PlantProperties(k, float(fpar), gm)
+        return self._props[key]
+
+
+def as_source(source: Any) -> ModelSource | FrdSource:
+    """Wrap a model name / file / PlantModel or a mapping of FRDs into a tuning source."""
+    if isinstance(source, (ModelSource, FrdSource)):
+        return source
+    if isinstance(source, Mapping):
+        return FrdSource(source)
+    return ModelSource(source)
