@@ -66,24 +66,29 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _write_atomically(path: Path, write) -> None:
-    """Write a file through a temporary one in the same folder, then rename it into place."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+def _write_outputs(out: Path, result) -> None:
+    """Render all three files into temporary ones next to their places, then rename them in:
+    an interrupted run leaves the folder as it was found, or complete."""
+    from flexhinge_robustness.plot import robustness_plot
+    from flexhinge_robustness.section import robustness_section
+
+    out.mkdir(parents=True, exist_ok=True)
+    writers = {
+        "robustness.json": lambda p: p.write_text(json.dumps(result.to_dict(), indent=1)),
+        "robustness.md": lambda p: p.write_text(robustness_section(result)),
+        "robustness.png": lambda p: robustness_plot(result, p),
+    }
+    with tempfile.TemporaryDirectory(prefix=".robustness.", dir=out) as tmp:
+        for name, write in writers.items():
+            write(Path(tmp) / name)
+        for name in writers:
+            os.replace(Path(tmp) / name, out / name)
 
 
 def _run(args: argparse.Namespace) -> int:
     from flexhinge_plant.calibration import load_calibration
     from flexhinge_plant.modal_model import DeflectionModel
     from flexhinge_robustness.cluster import study_client
-    from flexhinge_robustness.plot import robustness_plot
-    from flexhinge_robustness.section import robustness_section
     from flexhinge_robustness.study import DAMPING_LAWS, robustness_response
     from flexhinge_robustness.uncertainty import load_uncertainty
     from flexhinge_tuning.thesis import DEFLECTIONS_DEG
@@ -122,12 +127,7 @@ def _run(args: argparse.Namespace) -> int:
         result = robustness_response(
             client, calibration, laws, samples, uncertainty, seed=seed, deflections=degs, grid=grid
         )
-    out.mkdir(parents=True, exist_ok=True)
-    _write_atomically(
-        out / "robustness.json", lambda p: p.write_text(json.dumps(result.to_dict(), indent=1))
-    )
-    _write_atomically(out / "robustness.png", lambda p: robustness_plot(result, p))
-    _write_atomically(out / "robustness.md", lambda p: p.write_text(robustness_section(result)))
+    _write_outputs(out, result)
     for law in result.laws:
         p, lo_ci, hi_ci = result.probability_stable(law)
         peak = result.quantiles(law, "peak_reduction_db")

@@ -2,13 +2,15 @@
 
 By default a :class:`distributed.LocalCluster` of worker *processes* (one thread each: the work is
 numpy on small matrices, which holds the GIL between calls) listening on 127.0.0.1 only, with no
-dashboard.  ``scheduler="tcp://host:port"`` connects to a running cluster instead; its workers need
-the project installed (they import :mod:`flexhinge_robustness`).
+dashboard (the scheduler's health and metrics endpoint takes a free port of 127.0.0.1).
+``scheduler="tcp://host:port"`` connects to a running cluster instead; its workers need the
+project installed (they import :mod:`flexhinge_robustness`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
 from collections.abc import Iterator
 
 __all__ = ["DEFAULT_WORKERS", "study_client"]
@@ -49,6 +51,10 @@ def study_client(scheduler: str | None = None, workers: int = DEFAULT_WORKERS) -
             host="127.0.0.1",
             dashboard_address=None,
             worker_dashboard_address=None,
+            # the scheduler's own HTTP endpoint (health, metrics): a free port of 127.0.0.1
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+            # a loaded machine makes the nannies warn that a worker took > 4 s to stop
+            silence_logs=logging.ERROR,
         ) as cluster,
         Client(cluster) as client,
     ):

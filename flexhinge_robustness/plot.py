@@ -25,7 +25,7 @@ def _stability_panel(ax, result: RobustnessResult) -> None:
     for k, law in enumerate(laws):
         p, lo, hi = result.probability_stable(law)
         ax.bar(x[k], p, width, color=f"C{k}", yerr=[[p - lo], [hi - p]], capsize=4)
-        ax.text(x[k], min(p, 0.92) + 0.03, f"{100 * p:.1f} %", ha="center", fontsize=8)
+        ax.text(x[k] - 0.5 * width, 0.04, f"{100 * p:.1f} %", ha="left", fontsize=8, color="w")
         per = result.stable[k].mean(axis=0)
         for j in range(n_defl):
             ax.bar(x[k] + (j + 1) * width, per[j], width, color=f"C{k}", alpha=0.45)
