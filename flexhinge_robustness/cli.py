@@ -139,7 +139,7 @@ def _run(args: argparse.Namespace) -> int:
         )
     rate = result.n_samples / result.elapsed_s
     print(
-        f"{result.n_samples} samples in {result.elapsed_s:.1f} s on {result.n_workers} workers "
+        f"{result.n_samples} samples in {result.elapsed_s:.1f} s on {result.n_workers} worker(s) "
         f"({rate:.2f} samples/s); report: {out}/robustness.md"
     )
     return 0

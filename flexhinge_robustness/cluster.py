@@ -18,6 +18,9 @@ __all__ = ["DEFAULT_WORKERS", "study_client"]
 DEFAULT_WORKERS = 2
 """Workers of the default local cluster (this machine's core count)."""
 
+CONNECT_TIMEOUT_S = 10
+"""How long to try to reach a given scheduler before giving up (s)."""
+
 
 @contextlib.contextmanager
 def study_client(scheduler: str | None = None, workers: int = DEFAULT_WORKERS) -> Iterator:
@@ -38,7 +41,7 @@ def study_client(scheduler: str | None = None, workers: int = DEFAULT_WORKERS) -
     from distributed import Client, LocalCluster
 
     if scheduler:
-        with Client(scheduler) as client:
+        with Client(scheduler, timeout=CONNECT_TIMEOUT_S) as client:
             yield client
         return
     if workers < 1:

@@ -53,7 +53,9 @@ def _ecdf_panel(ax, result: RobustnessResult, what: str, scale: float, label: st
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
-    ax.set_title("ECDF over stable closed loops (dotted: nominal)", fontsize=9)
+    ax.set_title(
+        "ECDF; unstable loops have none, so a curve ends below 1 (dotted: nominal)", fontsize=9
+    )
 
 
 def robustness_plot(result: RobustnessResult, path: str | Path) -> Path:

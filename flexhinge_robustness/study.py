@@ -494,7 +494,7 @@ def robustness_response(
         joined["h2_open"],
         joined["omega_par_hz"],
         ms_loop,
-        len(client.scheduler_info().get("workers", {})),
+        len(client.nthreads()),
         elapsed,
         str(getattr(client, "scheduler", None) and client.scheduler.address),
     )

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import socket
 import subprocess
 import sys
 import tomllib
@@ -289,6 +290,62 @@ def test_ppf_is_more_robust_than_rfc_under_the_default_uncertainty(default_study
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     exe = Path(sys.executable).parent / "flexhinge-robustness"
     return subprocess.run([str(exe), *args], cwd=cwd, capture_output=True, text=True, timeout=280)
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture
+def running_scheduler(tmp_path):
+    """A dask scheduler and one worker started with dask's own command line, on 127.0.0.1."""
+    dask_cli = str(Path(sys.executable).parent / "dask")
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    scheduler = subprocess.Popen(
+        [dask_cli, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
+         "--no-dashboard", "--dashboard-address", "127.0.0.1:0"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    worker = subprocess.Popen(
+        [dask_cli, "worker", address, "--nworkers", "1", "--nthreads", "1", "--host",
+         "127.0.0.1", "--no-dashboard", "--local-directory", str(tmp_path / "dask-worker")],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        yield address
+    finally:
+        for proc in (worker, scheduler):
+            proc.terminate()
+        for proc in (worker, scheduler):
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def test_cli_on_a_running_scheduler(tmp_path, running_scheduler):
+    out = tmp_path / "study"
+    run = _cli("--samples", "2", "--scheduler", running_scheduler, "--grid", "7",
+               "--deflections", "5.7", "--laws", "ppf", "--out", str(out),
+               cwd=tmp_path)  # fmt: skip
+    print(run.stdout, run.stderr)
+    assert run.returncode == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    assert doc["scheduler"] == running_scheduler and doc["n_workers"] == 1
+    assert list(doc["laws"]) == ["ppf"]
+
+
+def test_cli_unreachable_scheduler_is_one_line(tmp_path):
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    run = _cli("--samples", "2", "--scheduler", address, "--out", str(tmp_path / "o"),
+               cwd=tmp_path)  # fmt: skip
+    print(run.stderr)
+    assert run.returncode == 2
+    assert run.stderr.count("\n") == 1 and address in run.stderr
+    assert not (tmp_path / "o").exists()
 
 
 def test_cli_end_to_end(tmp_path):
