@@ -38,6 +38,7 @@ __all__ = [
     "message_definition",
     "msg_file",
     "normalise_type",
+    "service_definitions",
     "type_hash",
 ]
 
@@ -164,21 +165,26 @@ def message_definition(type_name: str) -> str:
         If the type or one of its dependencies has no installed ``.msg`` file.
     """
     root = normalise_type(type_name)
-    seen = {root}
-    parts = [_read(root).rstrip("\n")]
+    return _with_dependencies(_read(root), root.partition("/msg/")[0], root)
 
-    def visit(current: str, depth: int) -> None:
+
+def _with_dependencies(text: str, package: str, root: str = "") -> str:
+    """``text``, then every type its fields use (depth first, each once), after separators."""
+    seen = {root}
+    parts = [text.rstrip("\n")]
+
+    def visit(current_text: str, current_package: str, depth: int) -> None:
         if depth > 50:
-            raise RecursionError(f"message definition of {root} nests too deeply")
-        package = current.partition("/msg/")[0]
-        for dependency in field_types(_read(current), package):
+            raise RecursionError(f"message definition of {root or package} nests too deeply")
+        for dependency in field_types(current_text, current_package):
             if dependency in seen:
                 continue
             seen.add(dependency)
-            parts.append(f"{SEPARATOR}\nMSG: {dependency}\n{_read(dependency).rstrip(chr(10))}")
-            visit(dependency, depth + 1)
+            dependency_text = _read(dependency)
+            parts.append(f"{SEPARATOR}\nMSG: {dependency}\n{dependency_text.rstrip(chr(10))}")
+            visit(dependency_text, dependency.partition("/msg/")[0], depth + 1)
 
-    visit(root, 0)
+    visit(text, package, 0)
     return "\n".join(parts) + "\n"
 
 
@@ -197,3 +203,39 @@ def type_hash(type_name: str) -> str:
         if entry.get("type_name") == root:
             return str(entry.get("hash_string", ""))
     return ""
+
+
+@lru_cache(maxsize=64)
+def service_definitions(type_name: str) -> tuple[str, str]:
+    """The ``ros2msg`` schema texts of a service's request and response.
+
+    Parameters
+    ----------
+    type_name : str
+        ``pkg/srv/Type``.
+
+    Returns
+    -------
+    tuple of str
+        Request and response definitions in the layout of `message_definition`: the part of the
+        ``.srv`` file before / after its ``---`` line, then every type it uses (the schemas
+        Foxglove's ROS 2 bridge advertises as ``pkg/srv/Type_Request`` / ``_Response``).
+
+    Raises
+    ------
+    SchemaNotFoundError
+        If no prefix holds ``share/<pkg>/srv/<Type>.srv``, or a type it uses is not installed.
+    """
+    package, sep, name = type_name.partition("/srv/")
+    if not sep or not package or not name:
+        raise ValueError(f"service type must look like 'pkg/srv/Type', got {type_name!r}")
+    prefixes = _prefixes()
+    candidates = [p / "share" / package / "srv" / f"{name}.srv" for p in prefixes]
+    found = next((c for c in candidates if c.is_file()), None)
+    if found is None:
+        searched = ", ".join(str(p) for p in prefixes) or "(none)"
+        raise SchemaNotFoundError(f"no {type_name}.srv under the prefixes {searched}")
+    lines = found.read_text(encoding="utf-8").splitlines()
+    split = next((i for i, line in enumerate(lines) if line.strip() == "---"), len(lines))
+    request, response = "\n".join(lines[:split]), "\n".join(lines[split + 1 :])
+    return _with_dependencies(request, package), _with_dependencies(response, package)

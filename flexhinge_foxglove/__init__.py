@@ -1,0 +1,1 @@
+"""Foxglove WebSocket bridge to the running flexhinge graph."""
