@@ -24,6 +24,7 @@ run in the SDK's own threads, hand subscription changes to it through a queue it
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
@@ -193,7 +194,9 @@ class FoxgloveBridge(Node):
         self._soon: deque[Callable[[], None]] = deque()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # rclpy's EventsExecutor has no guard conditions: a short timer runs the hand-overs
-        self._soon_timer = self.create_timer(HANDOVER_PERIOD_S, self._run_soon, clock=steady)
+        self._soon_timer = self.create_timer(
+            HANDOVER_PERIOD_S, self._unless_stopping(self._run_soon), clock=steady
+        )
         self._qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
             depth=s.queue_depth,
@@ -214,7 +217,9 @@ class FoxgloveBridge(Node):
         except RuntimeError as err:
             raise ParameterError("port", f"cannot listen on {s.host}:{s.port}: {err}") from None
         self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event, 100)
-        self._scan_timer = self.create_timer(s.graph_period_s, self.scan_graph, clock=steady)
+        self._scan_timer = self.create_timer(
+            s.graph_period_s, self._unless_stopping(self.scan_graph), clock=steady
+        )
         where = "this host only" if s.local_only else "REACHABLE FROM THE NETWORK"
         log = self.get_logger().info if s.local_only else self.get_logger().warning
         log(
@@ -237,6 +242,18 @@ class FoxgloveBridge(Node):
     def port(self) -> int:
         """The TCP port the server listens on (the chosen one when ``port`` is 0)."""
         return self.server.port
+
+    def _unless_stopping(self, work: Callable[[], None]) -> Callable[[], None]:
+        """``work`` for a timer: a graph query cut short by Ctrl-C / SIGTERM is no error."""
+
+        def run() -> None:
+            try:
+                work()
+            except Exception:
+                if self.context.ok():
+                    raise
+
+        return run
 
     # -- hand-over from the SDK threads to the executor thread ---------------------------------
 
@@ -429,10 +446,16 @@ class FoxgloveBridge(Node):
             return []
 
     def _client(self, node: str) -> AsyncParameterClient:
-        client = self._param_clients.get(node)
-        if client is None or not client.services_are_ready():
-            raise RequestError(f"no node {node} with parameter services in the graph")
-        return client
+        """The parameter client of a node; waits for it a while (a viewer may ask before the
+        graph scan has seen the node, e.g. right after the bridge started)."""
+        deadline = time.monotonic() + self.settings.request_timeout_s
+        while True:
+            client = self._param_clients.get(node)
+            if client is not None and client.services_are_ready():
+                return client
+            if time.monotonic() > deadline or not self.context.ok():
+                raise RequestError(f"no node {node} with parameter services in the graph")
+            time.sleep(0.05)
 
     def _node_parameters(self, node: str, names: list[str]) -> list[foxglove.Parameter]:
         client = self._client(node)
@@ -514,7 +537,19 @@ class FoxgloveBridge(Node):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``flexhinge-foxglove`` (``ros2 run flexhinge_foxglove foxglove``)."""
-    return spin_nodes(lambda context: [FoxgloveBridge(context)], args)
+    # Ctrl-C: rclpy's signal handler shuts the context down, which ends the spin.  Python's own
+    # handler would raise a KeyboardInterrupt on top, in whatever Python code the main thread
+    # runs: with a 20 ms timer often one of this node's callbacks, which the executor then logs
+    # as a fatal exception.  The spin ends cleanly without it.
+    previous = signal.signal(signal.SIGINT, _ignore)
+    try:
+        return spin_nodes(lambda context: [FoxgloveBridge(context)], args)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _ignore(signum: int, frame: Any) -> None:
+    """Python-level SIGINT handler that leaves the stop to rclpy's."""
 
 
 if __name__ == "__main__":
