@@ -340,15 +340,25 @@ class FoxgloveBridge(Node):
 
     def _forwarder(self, topic: _Topic) -> Callable[[bytes], None]:
         log = topic.channel.base.log  # bytes as received: the CDR payload, untouched
-        now_ns = self.get_clock().now
         monotonic_ns = time.monotonic_ns
+        if self.get_parameter("use_sim_time").value:
+            now = self.get_clock().now  # log times on the graph's sim time (/clock)
 
-        def forward(data: bytes) -> None:
-            arrived = monotonic_ns()
-            if arrived < topic.next_due_ns:
-                return
-            topic.next_due_ns = arrived + self.settings.min_period_ns
-            log(data, now_ns().nanoseconds)
+            def forward(data: bytes) -> None:
+                arrived = monotonic_ns()
+                if arrived < topic.next_due_ns:
+                    return
+                topic.next_due_ns = arrived + self.settings.min_period_ns
+                log(data, now().nanoseconds)
+
+        else:  # log times on the system clock: the SDK stamps the message itself
+
+            def forward(data: bytes) -> None:
+                arrived = monotonic_ns()
+                if arrived < topic.next_due_ns:
+                    return
+                topic.next_due_ns = arrived + self.settings.min_period_ns
+                log(data)
 
         return forward
 
