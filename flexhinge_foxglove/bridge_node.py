@@ -24,7 +24,6 @@ run in the SDK's own threads, hand subscription changes to it through a queue it
 
 from __future__ import annotations
 
-import signal
 import sys
 import threading
 import time
@@ -547,19 +546,7 @@ class FoxgloveBridge(Node):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``flexhinge-foxglove`` (``ros2 run flexhinge_foxglove foxglove``)."""
-    # Ctrl-C: rclpy's signal handler shuts the context down, which ends the spin.  Python's own
-    # handler would raise a KeyboardInterrupt on top, in whatever Python code the main thread
-    # runs: with a 20 ms timer often one of this node's callbacks, which the executor then logs
-    # as a fatal exception.  The spin ends cleanly without it.
-    previous = signal.signal(signal.SIGINT, _ignore)
-    try:
-        return spin_nodes(lambda context: [FoxgloveBridge(context)], args)
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-def _ignore(signum: int, frame: Any) -> None:
-    """Python-level SIGINT handler that leaves the stop to rclpy's."""
+    return spin_nodes(lambda context: [FoxgloveBridge(context)], args)
 
 
 if __name__ == "__main__":

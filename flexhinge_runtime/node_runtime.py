@@ -7,6 +7,7 @@ Every node of the rig is started through `spin_nodes`, so all of them handle ``-
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
@@ -143,6 +144,11 @@ def spin_nodes(
     # An emulator must never reach a real rig on the network: this host only, unless asked.
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     context = Context()
+    # Ctrl-C: rclpy's handler (installed with the context) shuts the context down, which ends the
+    # spin.  Python's own SIGINT handler would raise a KeyboardInterrupt on top, in whatever
+    # Python code the main thread runs: often a node's callback, which the executor then logs as
+    # a fatal exception.  It is left out while the nodes spin.
+    previous_sigint = _leave_sigint_to_rclpy()
     # rclpy installs its SIGINT/SIGTERM handlers only for the default context unless asked:
     # without them SIGTERM kills the process before it can clean up (e.g. finish a bag).
     rclpy.init(
@@ -182,7 +188,16 @@ def spin_nodes(
                 close()
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+        if previous_sigint is not None:
+            signal.signal(signal.SIGINT, previous_sigint)
     return exit_code
+
+
+def _leave_sigint_to_rclpy():
+    """Replace Python's SIGINT handler by one that does nothing; the previous one (or None)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, lambda signum, frame: None)
 
 
 def _program() -> str:
