@@ -9,6 +9,7 @@ Nodes: ``plant``, ``nominal_holder``, ``shaker_holder``, ``damper_a``, ``damper_
     each node its own process, as on a real rig's distributed set-up (``ros2 run`` each).
 
 Both stop cleanly on Ctrl-C / SIGTERM.  Arguments after ``--ros-args`` go to every node.
+``--foxglove`` also starts the Foxglove bridge (``flexhinge-foxglove``) in its own process.
 """
 
 from __future__ import annotations
@@ -129,7 +130,30 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--nodes", default=",".join(NODES), help=f"comma-separated subset of {', '.join(NODES)}"
     )
+    parser.add_argument(
+        "--foxglove",
+        action="store_true",
+        help="also start the Foxglove bridge (flexhinge-foxglove, ws://127.0.0.1:8765) in its "
+        "own process",
+    )
     return parser
+
+
+def start_foxglove(ros_args: Sequence[str]) -> subprocess.Popen:
+    """The Foxglove bridge as a child process, with the graph's params file and arguments."""
+    command = [sys.executable, "-m", "flexhinge_foxglove.bridge_node", "--ros-args", *ros_args]
+    return subprocess.Popen(command, start_new_session=True)
+
+
+def stop_child(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    """Ctrl-C a child process and wait for it (killed if it does not stop in time)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -154,15 +178,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     ros_args = ["--params-file", str(params_file), *extra]
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if args.mode == "multiprocess":
-        os.environ[EXECUTOR_ENV] = args.executor
-        return run_multiprocess(names, ros_args)
-    return spin_nodes(
-        lambda context: make_nodes(context, names),
-        ["flexhinge-bringup", "--ros-args", *ros_args],
-        executor=args.executor,
-        busy=args.busy,
-    )
+    bridge = start_foxglove(ros_args) if args.foxglove else None
+    try:
+        if args.mode == "multiprocess":
+            os.environ[EXECUTOR_ENV] = args.executor
+            return run_multiprocess(names, ros_args)
+        return spin_nodes(
+            lambda context: make_nodes(context, names),
+            ["flexhinge-bringup", "--ros-args", *ros_args],
+            executor=args.executor,
+            busy=args.busy,
+        )
+    finally:
+        if bridge is not None:
+            stop_child(bridge)
 
 
 if __name__ == "__main__":

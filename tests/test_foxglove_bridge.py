@@ -341,3 +341,41 @@ def test_the_server_stays_on_this_host_unless_told_otherwise():
     assert bad.stderr.strip().splitlines() == [
         "bridge_node.py: host must be an IP address (127.0.0.1, ::1, 0.0.0.0, ...), got 'x'"
     ]
+
+
+def test_bringup_with_foxglove_starts_the_bridge_and_stops_it_with_the_graph():
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "flexhinge_bringup.bringup",
+            "--foxglove",
+            "--ros-args",
+            "-p",
+            "foxglove_bridge:port:=0",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    bridge = Bridge.__new__(Bridge)  # the reader and checks of a Bridge, on bringup's output
+    bridge.proc, bridge.lines, bridge._port = proc, [], None
+    bridge._reader = threading.Thread(target=bridge._read, daemon=True)
+    bridge._reader.start()
+
+    async def scenario():
+        client = await FoxgloveClient.connect(bridge.port())
+        try:
+            subscription = await client.subscribe("/rig/sensors", timeout_s=60)
+            messages = await client.received(subscription, 3, timeout_s=60)
+            return [client.decode("/rig/sensors", p).step for _, p in messages]
+        finally:
+            await client.close()
+
+    try:
+        steps = _run(scenario())
+    finally:
+        output = bridge.stop()
+    assert steps == sorted(steps) and steps[-1] > 0
+    assert "Foxglove bridge on ws://127.0.0.1:" in output
