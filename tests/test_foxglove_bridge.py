@@ -329,6 +329,16 @@ def test_the_server_stays_on_this_host_unless_told_otherwise():
     try:
         assert local.port() > 0
         assert "this host only" in local.output
+        taken = subprocess.run(
+            [sys.executable, "-m", "flexhinge_foxglove.bridge_node", "--ros-args"]
+            + ["-p", f"port:={local.port()}"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert taken.returncode == 2
+        (line,) = taken.stderr.strip().splitlines()
+        assert f"cannot listen on 127.0.0.1:{local.port()}" in line and "in use" in line, line
     finally:
         local.stop()
     bad = subprocess.run(
