@@ -5,8 +5,12 @@ One composed graph (``flexhinge-bringup``, lockstep, EventsExecutor) and one bri
 benchmark.  Windows alternate: without a viewer, then with one WebSocket client subscribed to
 every advertised topic at full rate (it receives and counts every frame).  The loop rate of each
 window comes from the plant's own ``/rig/loop_statistics`` (cumulative steps), read by a listener
-that subscribes to nothing else.  The figure is the ratio of the medians, with a viewer over
-without, of ``--repeat`` window pairs (alternating cancels slow drifts of a shared machine).
+that subscribes to nothing else.  The viewer only counts what it receives, so the figure is the
+bridge's cost (and the cost of delivering every message to one more process), not a decoder's.
+The figure is the ratio of the medians, with a viewer over without, of ``--repeat`` rounds
+(alternating cancels slow drifts of a shared machine).  Each round also measures a window with a
+plain rclpy subscriber to every rig topic instead of the viewer (no bridge involved): what
+delivering every message to one more process costs the loop by itself.
 
 Usage::
 
@@ -31,7 +35,14 @@ import threading
 import time
 from pathlib import Path
 
+import rclpy
 from loop_rate import Listener
+from rclpy.context import Context
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from flexhinge_runtime.node_runtime import spin_until_shutdown
+from msg_schemas.topics import ALL_TOPICS, message_class
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))  # the protocol client of the tests (websockets)
@@ -54,7 +65,7 @@ class Viewer:
             raise RuntimeError("the viewer could not subscribe")
 
     async def _run(self) -> None:
-        client = await FoxgloveClient.connect(self.port)
+        client = await FoxgloveClient.connect(self.port, keep_messages=False)
         try:
             await asyncio.sleep(1.0)  # the advertisements of the whole graph
             for topic in sorted(client.channels):
@@ -62,7 +73,7 @@ class Viewer:
             self._attached.set()
             while not self._detach.is_set():
                 await asyncio.sleep(0.1)
-            self.frames = sum(len(m) for m in client.messages.values())
+            self.frames = client.frames
         finally:
             await client.close()
             self._done.set()
@@ -73,6 +84,50 @@ class Viewer:
         self._done.wait(30)
         self._thread.join(timeout=30)
         return self.frames
+
+
+class PlainSubscriber:
+    """The reference: an rclpy node subscribed raw (best effort) to every topic, counting.
+
+    What delivering every message to one more process costs the loop, bridge or not.
+    """
+
+    def __init__(self, names_and_types: list[tuple[str, str]]) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("plain_subscriber", context=self.context)
+        self.count = 0
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT
+        )
+        for name, type_name in names_and_types:
+            self.node.create_subscription(
+                message_class(type_name), name, self._received, qos, raw=True
+            )
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(
+            target=spin_until_shutdown, args=(self.executor, self.context, self._stop), daemon=True
+        )
+        self.thread.start()
+
+    def _received(self, data: bytes) -> None:
+        self.count += 1
+
+    def close(self) -> int:
+        self._stop.set()
+        self.thread.join(timeout=5)
+        self.executor.shutdown(timeout_sec=5)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        return self.count
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (Linux ``/proc``)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def steps_per_s(listener: Listener, seconds: float) -> float:
@@ -151,18 +206,27 @@ def main(argv: list[str] | None = None) -> int:
                 raise RuntimeError("the graph did not start")
             time.sleep(0.1)
         time.sleep(3.0)  # warm-up
-        without, with_viewer, forwarded = [], [], []
+        without, with_viewer, with_plain, forwarded = [], [], [], []
+        rig_topics = [(t.name, t.type_name) for t in ALL_TOPICS]
         for _ in range(args.repeat):
             without.append(steps_per_s(listener, args.seconds))
             viewer = Viewer(port)
             time.sleep(1.0)  # subscriptions matched
+            bridge_cpu, own_cpu = cpu_s(bridge.pid), sum(os.times()[:2])
             rate = steps_per_s(listener, args.seconds)
+            bridge_cpu, own_cpu = cpu_s(bridge.pid) - bridge_cpu, sum(os.times()[:2]) - own_cpu
             frames = viewer.close()
             with_viewer.append(rate)
             forwarded.append(frames / (args.seconds + 1.0))
+            plain = PlainSubscriber(rig_topics)
+            time.sleep(1.0)
+            with_plain.append(steps_per_s(listener, args.seconds))
+            plain.close()
             print(
-                f"without viewer {without[-1]:8.0f} steps/s   with viewer {rate:8.0f} steps/s"
-                f"   ({frames} frames to the viewer)",
+                f"without viewer {without[-1]:6.0f} steps/s, with viewer {rate:6.0f}, with a "
+                f"plain subscriber {with_plain[-1]:6.0f}"
+                f"   ({frames} frames to the viewer; CPU while viewed: bridge "
+                f"{bridge_cpu / args.seconds:.0%}, viewer {own_cpu / args.seconds:.0%} of a core)",
                 flush=True,
             )
     finally:
@@ -170,9 +234,12 @@ def main(argv: list[str] | None = None) -> int:
         stop(graph)
         listener.close()
     base, loaded = statistics.median(without), statistics.median(with_viewer)
+    reference = statistics.median(with_plain)
     print(
         f"steps_per_s_without_client={base:.0f} steps_per_s_with_client={loaded:.0f} "
+        f"steps_per_s_with_plain_subscriber={reference:.0f} "
         f"frames_per_s_to_client={statistics.median(forwarded):.0f} "
+        f"rate_ratio_with_plain_subscriber={reference / base:.2f} "
         f"rate_ratio_with_client={loaded / base:.2f}"
     )
     return 0

@@ -35,8 +35,10 @@ def decoder_for(schema_name: str, schema_text: str, schema_encoding: str = "ros2
 class FoxgloveClient:
     """One connection to a bridge; collects what the server sends in a background task."""
 
-    def __init__(self, ws: Any) -> None:
+    def __init__(self, ws: Any, keep_messages: bool = True) -> None:
         self.ws = ws
+        self.keep_messages = keep_messages  # False: only count message data (benchmarks)
+        self.frames = 0
         self.server_info: dict | None = None
         self.channels: dict[str, dict] = {}  # topic -> advertised channel
         self.services: dict[str, dict] = {}  # name -> advertised service
@@ -50,12 +52,14 @@ class FoxgloveClient:
         self._task = asyncio.create_task(self._receive())
 
     @classmethod
-    async def connect(cls, port: int, host: str = "127.0.0.1", timeout_s: float = 10.0):
+    async def connect(
+        cls, port: int, host: str = "127.0.0.1", timeout_s: float = 10.0, keep_messages=True
+    ):
         """Connect and wait for the server's ``serverInfo``."""
         ws = await websockets.connect(
             f"ws://{host}:{port}", subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=timeout_s
         )
-        client = cls(ws)
+        client = cls(ws, keep_messages)
         await client.until(lambda: client.server_info is not None, timeout_s, "serverInfo")
         return client
 
@@ -84,6 +88,9 @@ class FoxgloveClient:
     async def _receive(self) -> None:
         try:
             async for frame in self.ws:
+                if not self.keep_messages and frame[0] == OP_MESSAGE_DATA:
+                    self.frames += 1
+                    continue
                 if isinstance(frame, str):
                     self._on_text(json.loads(frame))
                 else:
