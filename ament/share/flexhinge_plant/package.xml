@@ -3,29 +3,17 @@
 <package format="3">
   <name>flexhinge_plant</name>
   <version>0.1.0</version>
-  <description>Plant node of the flexhinge emulated rig</description>
+  <description>The deflection-dependent 5x4 modal model of the piezo-damped flexure hinge, sampled like a real-time target, and the plant node of the flexhinge emulated rig.</description>
   <maintainer email="flexhinge@example.org">flexhinge maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>the</exec_depend>
-  <exec_depend>deflection-dependent</exec_depend>
-  <exec_depend>5x4</exec_depend>
-  <exec_depend>modal</exec_depend>
-  <exec_depend>model</exec_depend>
-  <exec_depend>of</exec_depend>
-  <exec_depend>the</exec_depend>
-  <exec_depend>piezo-damped</exec_depend>
-  <exec_depend>flexure</exec_depend>
-  <exec_depend>hinge,</exec_depend>
-  <exec_depend>sampled</exec_depend>
-  <exec_depend>like</exec_depend>
-  <exec_depend>a</exec_depend>
-  <exec_depend>real-time</exec_depend>
-  <exec_depend>target.:flexhinge_msgs</exec_depend>
+  <exec_depend>flexhinge_msgs</exec_depend>
+  <exec_depend>flexhinge_runtime</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 
