@@ -10,8 +10,9 @@ what ``ros2 param`` does for the rig's nodes::
     flexhinge-param load /damper_a damper_a.yaml    # read-only values equal to the live ones
                                                     # (as in a dump) are left out
 
-Values are typed the way ``ros2 param set`` types them (YAML): ``1`` is an integer, ``1.0`` a
-double, ``true`` a bool, ``[1.0, 2.0]`` a double array, anything else a string.  Several
+Values are typed by rclpy exactly as ``ros2 param set`` types them (YAML 1.1): ``1`` is an
+integer, ``1.0`` a double, ``true`` (and ``off``) a bool, ``[1.0, 2.0]`` a double array, anything
+else a string; the node converts them to the declared type (``law:=off``, ``gm:=1e3``).  Several
 ``name:=value`` pairs are set in ONE atomic request: either all are accepted or none is.
 
 Exit codes: 0 success, 1 the node rejected the request (the reason is printed), 2 usage error or
@@ -35,7 +36,11 @@ class ParamCliError(Exception):
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
-    """Split ``name:=value`` (or ``name=value``) and type the value like ``ros2 param set``.
+    """Split ``name:=value`` (or ``name=value``) and type the value as ``ros2 param set`` does.
+
+    The value is typed by rclpy's own `rclpy.parameter.get_parameter_value` (YAML 1.1, the reading
+    ``ros2 param set`` uses): ``off`` is a bool there and ``1e3`` a string; the node's parameter
+    mechanism converts such values to the declared type (``law:=off`` is the law ``'off'``).
 
     Parameters
     ----------
@@ -47,22 +52,16 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     tuple
         ``(name, value)`` with value an int, float, bool, str or a homogeneous list of those.
     """
+    from rclpy.parameter import get_parameter_value, parameter_value_to_python
+
     sep = ":=" if ":=" in text else "="
     name, found, raw = text.partition(sep)
-    if not found or not name:
+    if not found or not name.strip():
         raise ParamCliError(f"expected name:=value, got {text!r}")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = parameter_value_to_python(get_parameter_value(raw))
     except yaml.YAMLError:
         value = raw
-    if value is None or isinstance(value, dict):
-        value = raw
-    if isinstance(value, list):
-        if value and len({type(v) for v in value}) > 1:
-            if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-                value = [float(v) for v in value]
-            else:
-                raise ParamCliError(f"{name}: array elements must all have one type, got {raw!r}")
     return name.strip(), value
 
 
@@ -156,37 +155,38 @@ class ParamClient:
         rclpy.try_shutdown(context=self._context)
 
 
-def _flatten(prefix: str, tree: dict[str, Any]) -> list[tuple[str, Any]]:
-    items = []
-    for key, value in tree.items():
-        name = f"{prefix}.{key}" if prefix else str(key)
-        if isinstance(value, dict):
-            items += _flatten(name, value)
-        else:
-            items.append((name, value))
-    return items
-
-
 def load_params_file(path: str, node_name: str) -> list[tuple[str, Any]]:
-    """Parameters for ``node_name`` from a ``--params-file`` style YAML (``/**`` applies too)."""
+    """Parameters for ``node_name`` from a ``--params-file`` style YAML (``/**`` applies too).
+
+    Read with rclpy's `rclpy.parameter.parameter_dict_from_yaml_file` (as ``ros2 param load``
+    does), wildcard section first so that the node's own section overrides it.
+    """
+    from rclpy.parameter import parameter_dict_from_yaml_file, parameter_value_to_python
+
+    bare = node_name.strip("/")
+    found = None
     try:
-        with open(path) as f:
-            doc = yaml.safe_load(f)
+        for section in ("/" + bare, bare, "/**"):
+            try:
+                found = parameter_dict_from_yaml_file(
+                    path, use_wildcard=True, target_nodes=[section]
+                )
+                break
+            except RuntimeError as err:
+                if "does not contain parameters for" not in str(err):
+                    raise ParamCliError(f"{path}: {err}") from None
     except OSError as err:
         raise ParamCliError(f"{path}: cannot read: {err.strerror}") from None
     except yaml.YAMLError as err:
-        raise ParamCliError(f"{path}: not valid YAML: {err}") from None
-    if not isinstance(doc, dict):
-        raise ParamCliError(f"{path}: expected a mapping of node names to ros__parameters")
-    bare = node_name.lstrip("/")
-    items: list[tuple[str, Any]] = []
-    for key in ("/**", bare, "/" + bare):
-        section = doc.get(key)
-        if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
-            items += _flatten("", section["ros__parameters"])
-    if not items:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ParamCliError(f"{path}: not valid YAML: {first}") from None
+    except (TypeError, AttributeError):
+        raise ParamCliError(
+            f"{path}: expected a mapping of node names to ros__parameters"
+        ) from None
+    if not found:
         raise ParamCliError(f"{path}: no ros__parameters for node {node_name}")
-    return items
+    return [(name, parameter_value_to_python(msg.value)) for name, msg in found.items()]
 
 
 def _drop_unchanged_read_only(

@@ -15,8 +15,19 @@ Type rules follow what ROS 2 parameter clients send:
   is not a number here), so ``ros2 param set /node gain 1`` (an integer)
   is accepted and stored as ``1.0``; NaN is always rejected;
 * an ``int`` parameter accepts integers (not ``bool``, not ``2.0``);
-* a ``str`` parameter accepts ``str`` only; a ``bool`` parameter ``bool``
-  only.
+* a ``str`` parameter accepts ``str``; a ``bool`` parameter ``bool``.
+
+Values as people type them are converted once, here, for every entry point
+(``-p``, ``--params-file``, ``ros2 param set/load``, ``flexhinge-param``), by
+:meth:`ParamSpec.convert`:
+
+* YAML 1.1, which the ROS tools use, reads ``off``/``no``/``false`` as
+  ``False`` and ``on``/``yes``/``true`` as ``True``; a ``str`` parameter whose
+  choices contain one of those words takes the boolean as that word
+  (``law:=off`` is the law ``'off'``);
+* YAML 1.1 reads ``1e3`` (no dot) as a string; a ``float`` parameter takes a
+  string that is a decimal number (``'1e3'`` -> ``1000.0``) and an ``int``
+  parameter one that is a decimal integer (``'42'`` -> ``42``).
 
 Nothing here imports rclpy; the node modules turn a :class:`ParamSpec` into
 a ``ParameterDescriptor`` themselves (:attr:`ParamSpec.ros_type`,
@@ -38,6 +49,7 @@ __all__ = [
     "ParameterError",
     "check_sample_rate",
     "check_value",
+    "convert_value",
     "merge_against",
     "spec_table",
     "validate_against",
@@ -175,6 +187,59 @@ class ParamSpec:
         """
         return check_value(self, value)
 
+    def convert(self, value: Any) -> Any:
+        """Convert a value as typed by a person to the declared type, without range checks.
+
+        Parameters
+        ----------
+        value : Any
+            Requested value (as a YAML 1.1 reader hands it over).
+
+        Returns
+        -------
+        Any
+            The converted value, or ``value`` unchanged if it has no reading of the declared
+            type (:meth:`check` then rejects it with the reason).
+        """
+        return convert_value(self, value)
+
+
+# Booleans as YAML 1.1 spells them: a string parameter with one of these words among its choices
+# takes the boolean as that word.
+_BOOL_WORDS = {False: ("off", "false", "no"), True: ("on", "true", "yes")}
+
+
+def _is_bool(value: Any) -> bool:
+    return isinstance(value, (bool, np.bool_))
+
+
+def convert_value(spec: ParamSpec, value: Any) -> Any:
+    """Convert ``value`` to the type of ``spec`` where a person meant it so.
+
+    See :meth:`ParamSpec.convert` and the module docstring for the rules.
+
+    Parameters
+    ----------
+    spec : ParamSpec
+        The declaration.
+    value : Any
+        Requested value.
+
+    Returns
+    -------
+    Any
+        The converted value, or ``value`` itself if no conversion applies.
+    """
+    if spec.type is str and _is_bool(value) and spec.choices is not None:
+        word = next((w for w in _BOOL_WORDS[bool(value)] if w in spec.choices), None)
+        return value if word is None else word
+    if isinstance(value, str) and spec.type in (float, int):
+        try:
+            return spec.type(value.strip())
+        except (ValueError, OverflowError):
+            return value
+    return value
+
 
 def _type_error(spec: ParamSpec, value: Any) -> ParameterError:
     """Build the error for a value of the wrong type."""
@@ -205,7 +270,8 @@ def check_value(spec: ParamSpec, value: Any) -> Any:
     ParameterError
         If the value is not acceptable.
     """
-    is_bool = isinstance(value, (bool, np.bool_))
+    value = convert_value(spec, value)
+    is_bool = _is_bool(value)
     if spec.type is bool:
         if not is_bool:
             raise _type_error(spec, value)

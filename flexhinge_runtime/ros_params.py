@@ -11,10 +11,18 @@ they apply atomically between two samples.
 
 from __future__ import annotations
 
+import math
+import sys
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -26,23 +34,79 @@ _ROS_TYPE = {
     "string": ParameterType.PARAMETER_STRING,
     "bool": ParameterType.PARAMETER_BOOL,
 }
+USE_SIM_TIME = "use_sim_time"
 # Declared by rclpy itself on every node; passed through untouched.
-_RCLPY_OWN = frozenset({"use_sim_time", "start_type_description_service"})
+_RCLPY_OWN = frozenset({USE_SIM_TIME, "start_type_description_service"})
+
+
+# The largest magnitudes a ROS range can carry: an unbounded end of a declaration is declared
+# as one of these (ROS ranges have no infinite end) and said so in the description.
+_FLOAT_MAX = sys.float_info.max
+_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
+
+
+def _range_note(spec: ParamSpec) -> str:
+    """What the declared ROS range cannot say and the node checks itself ("" if nothing)."""
+    notes = []
+    if spec.low_open and math.isfinite(spec.low):
+        notes.append(f"{_fmt_bound(spec.low)} itself is excluded")
+    if spec.high_open and math.isfinite(spec.high):
+        notes.append(f"{_fmt_bound(spec.high)} itself is excluded")
+    if math.isinf(spec.low) or math.isinf(spec.high):
+        notes.append("the range is open-ended (declared up to the largest representable value)")
+    if not notes:
+        return ""
+    return "; checked by the node, not by the declared range: " + ", ".join(notes)
+
+
+def _fmt_bound(value: float) -> str:
+    return f"{value:g}"
+
+
+def _ros_range(spec: ParamSpec) -> dict[str, list]:
+    """``floating_point_range`` / ``integer_range`` of a numeric declaration (empty otherwise)."""
+    if spec.type is float:
+        low = max(spec.low, -_FLOAT_MAX)
+        high = min(spec.high, _FLOAT_MAX)
+        return {"floating_point_range": [FloatingPointRange(from_value=low, to_value=high)]}
+    if spec.type is int:
+        low = _INT64_MIN if math.isinf(spec.low) else max(math.ceil(spec.low), _INT64_MIN)
+        high = _INT64_MAX if math.isinf(spec.high) else min(math.floor(spec.high), _INT64_MAX)
+        return {"integer_range": [IntegerRange(from_value=low, to_value=high, step=1)]}
+    return {}
 
 
 def descriptor_for(spec: ParamSpec, read_only: bool = False) -> ParameterDescriptor:
-    """ROS descriptor of one declaration: type, description with unit and range.
+    """ROS descriptor of one declaration: type, range, read-only flag, description with unit.
 
-    Types are dynamic on the ROS side so that every request reaches the validator, which gives
-    one clear message naming the parameter and its allowed values for any wrong type or value.
+    Numeric declarations carry their bounds as ``floating_point_range`` / ``integer_range`` (so
+    ``ros2 param describe``, rqt_reconfigure and Foxglove show them; ROS enforces them, inclusive).
+    What a ROS range cannot express, an excluded end or an unbounded one, the node's validator
+    checks, and the description says so.  Types are dynamic on the ROS side so that every request
+    reaches the validator (after `ParamSpec.convert`), which gives one clear message naming the
+    parameter and its allowed values for any wrong type or value.
     """
     return ParameterDescriptor(
         name=spec.name,
         type=_ROS_TYPE[spec.ros_type],
-        description=spec.describe(),
+        description=spec.describe() + _range_note(spec),
         additional_constraints=f"allowed: {spec.range_text()}",
         read_only=read_only,
         dynamic_typing=True,
+        **_ros_range(spec),
+    )
+
+
+def use_sim_time_descriptor(lockstep: bool) -> ParameterDescriptor:
+    """Descriptor of rclpy's ``use_sim_time`` on a node with a ``time_mode`` parameter."""
+    return ParameterDescriptor(
+        name=USE_SIM_TIME,
+        type=ParameterType.PARAMETER_BOOL,
+        description=(
+            "follow /clock instead of the wall clock; default: true when time_mode is lockstep "
+            f"(the plant publishes /clock), false in realtime; here {str(lockstep).lower()} "
+            "unless given with -p / --params-file"
+        ),
     )
 
 
@@ -93,36 +157,68 @@ class ParameterBinding:
                 f"node {node.get_name()}: unknown parameter(s) {', '.join(unknown)} given at "
                 f"start-up (-p / --params-file); known parameters: {', '.join(self._specs)}",
             )
-        for spec in self._specs.values():
-            node.declare_parameter(
-                spec.name, spec.default, descriptor_for(spec, spec.name in self._read_only)
-            )
-        self.values = {name: node.get_parameter(name).value for name in self._specs}
-        self.values = {n: self._coerce(n, v) for n, v in self.values.items()}
+        self.values = {name: self._declare(spec) for name, spec in self._specs.items()}
         self.settings = validate(dict(self.values))
+        self._declare_use_sim_time()
         apply(self.settings)
-        node.add_pre_set_parameters_callback(self._coerce_integers)
+        node.add_pre_set_parameters_callback(self._convert_requests)
         node.add_on_set_parameters_callback(self._check)
         node.add_post_set_parameters_callback(self._commit)
 
-    def _coerce(self, name: str, value: Any) -> Any:
+    def _convert(self, name: str, value: Any) -> Any:
+        """A value as typed (``law:=off``, ``gm:=1e3``, ``gain:=1``) in the declared type."""
         spec = self._specs.get(name)
-        if (
-            spec is not None
-            and spec.type is float
-            and isinstance(value, int)
-            and not isinstance(value, bool)
-        ):
+        if spec is None:
+            return value
+        value = spec.convert(value)
+        if spec.type is float and isinstance(value, int) and not isinstance(value, bool):
             return float(value)
         return value
 
-    def _coerce_integers(self, parameters: list[Parameter]) -> list[Parameter]:
-        # `ros2 param set /node gain 1` sends an integer: store it as the declared double.
+    def _declare(self, spec: ParamSpec) -> Any:
+        """Declare one parameter with its start-up value converted to the declared type.
+
+        The start-up value (``-p`` / ``--params-file``, read by rcl's YAML parser) is taken by a
+        first, unconstrained declaration; the parameter is then declared again with its full
+        descriptor (range, read-only) and the converted value, so that the stored value has the
+        declared type (``law:=off`` is stored as the string ``'off'``, not as YAML's ``False``)
+        and an invalid value is refused by the validator's message, not by an rclpy exception.
+        """
+        node = self._node
+        loose = ParameterDescriptor(name=spec.name, dynamic_typing=True)
+        raw = node.declare_parameter(spec.name, spec.default, loose).value
+        node.undeclare_parameter(spec.name)
+        value = spec.check(self._convert(spec.name, raw))
+        node.declare_parameter(
+            spec.name,
+            value,
+            descriptor_for(spec, spec.name in self._read_only),
+            ignore_override=True,
+        )
+        return value
+
+    def _declare_use_sim_time(self) -> None:
+        """In lockstep a node follows ``/clock`` by default: ``use_sim_time`` defaults to true.
+
+        rclpy declares ``use_sim_time`` (default false) when it creates the node; it is declared
+        again here with the default of the node's ``time_mode``, so an explicit ``-p`` /
+        ``--params-file`` value still wins.  Nodes without ``time_mode`` are left alone.
+        """
+        if "time_mode" not in self.values:
+            return
+        lockstep = self.values["time_mode"] == "lockstep"
+        node = self._node
+        node.undeclare_parameter(USE_SIM_TIME)
+        node.declare_parameter(USE_SIM_TIME, lockstep, use_sim_time_descriptor(lockstep))
+
+    def _convert_requests(self, parameters: list[Parameter]) -> list[Parameter]:
+        # Runs before rclpy checks types and ranges: `ros2 param set /damper_a law off` (YAML:
+        # False), `gm 1e3` (YAML: a string) and `gain 1` (an integer) arrive in the declared type.
         out = []
         for p in parameters:
-            spec = self._specs.get(p.name)
-            if spec is not None and spec.type is float and p.type_ == Parameter.Type.INTEGER:
-                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            value = self._convert(p.name, p.value)
+            if type(value) is not type(p.value):
+                p = Parameter(p.name, value=value)
             out.append(p)
         return out
 

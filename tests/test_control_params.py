@@ -59,7 +59,9 @@ def test_paramspec_type_rules() -> None:
     for bad in (
         True,
         np.bool_(True),
-        "1.0",
+        "one",
+        "nan",
+        "inf",
         None,
         [1.0],
         float("nan"),
@@ -72,7 +74,7 @@ def test_paramspec_type_rules() -> None:
     assert spec.range_text() == "(0, inf)"
     count = ParamSpec("n", int, 3, "", "count", low=1, high=10)
     assert count.check(np.int32(4)) == 4
-    for bad in (2.0, True, "3"):
+    for bad in (2.0, True, "3.0", "three"):
         with pytest.raises(ParameterError):
             count.check(bad)
     flag = ParamSpec("on", bool, False, "", "flag")
@@ -84,6 +86,27 @@ def test_paramspec_type_rules() -> None:
     assert "[V/V]" in spec.describe() and "(0, inf)" in spec.describe()
     with pytest.raises(ParameterError):  # a default outside the range is a declaration bug
         ParamSpec("x", float, -1.0, "", "x", low=0.0)
+
+
+def test_values_as_people_type_them() -> None:
+    """YAML 1.1 readings are converted once in the mechanism: 'off' read as False, '1e3' as text."""
+    law = ParamSpec("law", str, "ppf", "", "law", choices=("off", "ppf", "rfc"))
+    assert law.check(False) == "off"
+    assert law.check(np.bool_(False)) == "off"
+    _reject(law.check, True, name="law", contains=("'off', 'ppf', 'rfc'", "bool True"))
+    switch = ParamSpec("switch", str, "on", "", "switch", choices=("on", "off"))
+    assert switch.check(True) == "on" and switch.check(False) == "off"
+    free_text = ParamSpec("label", str, "x", "", "label")
+    _reject(free_text.check, False, name="label", contains=("a string",))
+    gm = ParamSpec("gm", float, 1.0, "", "gain margin", low=0.0, low_open=True)
+    assert gm.check("1e3") == 1000.0 and isinstance(gm.check("1e3"), float)
+    assert gm.check(" 48.4 ") == 48.4
+    _reject(gm.check, "-1e3", name="gm", contains=("(0, inf)", "-1000"))
+    _reject(gm.check, "1e999", name="gm", contains=("finite",))
+    count = ParamSpec("n", int, 3, "", "count", low=1, high=10)
+    assert count.check("7") == 7
+    _reject(count.check, "70", name="n", contains=("[1, 10]",))
+    assert law.convert("ppf") == "ppf" and gm.convert("x") == "x"
 
 
 def test_validate_against_and_merge_against() -> None:
@@ -195,7 +218,7 @@ def test_integer_accepted_for_double() -> None:
         ({"law": 1}, "law", ("string",)),
         ({"parameterisation": "normalized"}, "parameterisation", ("'normalised'",)),
         ({"zeta_c": True}, "zeta_c", ("number", "bool")),
-        ({"zeta_c": "0.1"}, "zeta_c", ("number",)),
+        ({"zeta_c": "0.1x"}, "zeta_c", ("number",)),
         ({"zeta_c": None}, "zeta_c", ("number",)),
         ({"zeta_c": float("nan")}, "zeta_c", ("finite",)),
         ({"output_max_v": math.inf}, "output_max_v", ("finite",)),

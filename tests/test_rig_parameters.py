@@ -38,7 +38,10 @@ def _steps_advance(rig: ComposedRig, seconds: float = 0.3) -> int:
 @pytest.mark.parametrize(
     ("assignments", "reason"),
     [
-        ([("zeta_c", 1.5)], "zeta_c must be in (0, 1]"),
+        # outside the declared range: refused by rclpy from the descriptor's floating_point_range
+        ([("zeta_c", 1.5)], "zeta_c out of range Min: 0.0, Max: 1.0, value: 1.5"),
+        # on the excluded end of (0, 1]: the declared range holds it, the node's validator does not
+        ([("zeta_c", 0.0)], "zeta_c must be in (0, 1], got 0"),
         ([("law", 3)], "law must be a string"),
         ([("law", "lqr")], "law must be one of 'off', 'ppf', 'rfc'"),
         ([("no_such_parameter", 1.0)], "unknown parameter 'no_such_parameter'"),
@@ -46,7 +49,7 @@ def _steps_advance(rig: ComposedRig, seconds: float = 0.3) -> int:
         ([("law", "ppf"), ("gm", 0.0)], "gm must be set (> 0)"),  # inconsistent combination
         (
             [("law", "ppf"), ("gm", 48.0), ("omega_par_hz", 41.0), ("freq_ratio", 30.0)],
-            "freq_ratio must be in [0.1, 10]",
+            "freq_ratio out of range Min: 0.1, Max: 10.0",
         ),
         ([("sample_rate_hz", 1000.0)], "read-only parameter: sample_rate_hz"),
     ],
@@ -159,7 +162,7 @@ def test_the_param_command_line(running_rig, tmp_path):
     assert cli("get", "/nominal_holder", "deflection_deg").stdout.strip() == "deflection_deg: 5.7"
     rejected = cli("set", "/nominal_holder", "deflection_deg:=20")
     assert rejected.returncode == 1
-    assert "deflection_deg must be in [-10, 10]" in rejected.stderr
+    assert "deflection_deg out of range Min: -10.0, Max: 10.0, value: 20.0" in rejected.stderr
     assert "crossover_hz" in cli("list", "/nominal_holder").stdout.split()
     dump = tmp_path / "holder.yaml"
     assert cli("dump", "/nominal_holder", "--output", str(dump)).returncode == 0
