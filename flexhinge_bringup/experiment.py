@@ -18,9 +18,9 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
+import shutil
 import sys
 import threading
 import time
@@ -30,6 +30,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from flexhinge_runtime.arguments import OneLineParser, number, print_error, spec_type
 
 DEFLECTIONS_DEG = (0.0, 2.8, 5.7, 8.5)
 TUNE_DEFLECTIONS_DEG = (2.8, 5.7, 8.5)
@@ -482,25 +484,59 @@ def _json_default(value: Any) -> Any:
     return str(value)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``flexhinge-experiment``."""
-    parser = argparse.ArgumentParser(
-        prog="flexhinge-experiment", description=__doc__.split("\n\n")[0]
-    )
+def build_parser() -> OneLineParser:
+    """The command line; the chirp options are checked by the identification's declarations."""
+    from flexhinge_ident.params import IDENT_SPECS
+
+    parser = OneLineParser(prog="flexhinge-experiment", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("out"), help="output folder")
-    parser.add_argument("--period", type=float, default=1.0, help="chirp period, s")
-    parser.add_argument("--periods", type=int, default=4, help="chirp periods (first dropped)")
-    parser.add_argument("--settle", type=float, default=2.0, help="settling time, s of rig time")
-    parser.add_argument("--grid", type=int, default=15, help="tuning grid points per axis")
-    args = parser.parse_args(argv)
-    run_experiment(
-        args.out,
-        period_s=args.period,
-        n_periods=args.periods,
-        settle_s=args.settle,
-        grid=args.grid,
-        log=lambda text: print(text, flush=True),
+    period, periods, settle = (IDENT_SPECS[n] for n in ("period_s", "n_periods", "settle_s"))
+    parser.add_argument(
+        "--period",
+        type=spec_type(period),
+        default=1.0,
+        help=f"chirp period, s, {period.range_text()}",
     )
+    parser.add_argument(
+        "--periods",
+        type=spec_type(periods),
+        default=4,
+        help=f"chirp periods, the first dropped, {periods.range_text()}",
+    )
+    parser.add_argument(
+        "--settle",
+        type=spec_type(settle),
+        default=2.0,
+        help=f"settling time, s of rig time, {settle.range_text()}",
+    )
+    parser.add_argument(
+        "--grid", type=number("grid", 15, low=2), default=15, help="tuning grid points per axis"
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``flexhinge-experiment``.
+
+    A bad option or a run refused for its settings gets one line and exit status 2; an output
+    folder the run created and left empty is removed again.
+    """
+    args = build_parser().parse_args(argv)
+    created = not args.out.exists()
+    try:
+        run_experiment(
+            args.out,
+            period_s=args.period,
+            n_periods=args.periods,
+            settle_s=args.settle,
+            grid=args.grid,
+            log=lambda text: print(text, flush=True),
+        )
+    except ValueError as err:
+        return print_error("flexhinge-experiment", err)
+    finally:
+        if created and args.out.is_dir() and not any(p.is_file() for p in args.out.rglob("*")):
+            shutil.rmtree(args.out)
     return 0
 
 

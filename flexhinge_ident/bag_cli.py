@@ -26,8 +26,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from flexhinge_ident.bag_errors import BagError
-from flexhinge_ident.cli_args import ros_param as _p
-from flexhinge_ident.cli_args import split_ros_args
+from flexhinge_runtime.ros_args import ros_param as _p
+from flexhinge_runtime.ros_args import split_ros_args
 
 EXIT_OK, EXIT_BAG, EXIT_USAGE = 0, 1, 2
 PROG = "flexhinge-bag"

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from flexhinge_ident.chirp import INPUTS, SWEEPS
-from flexhinge_ident.cli_args import ros_param, split_ros_args
+from flexhinge_runtime.ros_args import ros_param, split_ros_args
 
 PROG = "flexhinge-ident"
 

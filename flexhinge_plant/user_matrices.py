@@ -250,18 +250,7 @@ def load_user_matrices(path: str | Path) -> UserMatrixModel:
     path = Path(path)
     file = str(path)
     suffix = path.suffix.lower()
-    try:
-        if suffix == ".npz":
-            with np.load(path, allow_pickle=False) as z:
-                raw = {k: z[k] for k in z.files}
-        elif suffix == ".mat":
-            raw = {k: v for k, v in scipy.io.loadmat(path).items() if not k.startswith("__")}
-        else:
-            raise ModelFileError(file, "file", f"unknown format {suffix!r} (use .npz or .mat)")
-    except ModelFileError:
-        raise
-    except (OSError, ValueError, NotImplementedError) as exc:
-        raise ModelFileError(file, "file", f"cannot be read ({exc})") from None
+    raw = _read_arrays(path, suffix)
     for key in ("deflection_deg", "A", "B", "C", "D"):
         if key not in raw:
             raise ModelFileError(file, key, "missing")
@@ -290,6 +279,34 @@ def load_user_matrices(path: str | Path) -> UserMatrixModel:
         name=name,
         file=file,
     )
+
+
+_FORMATS = {
+    ".npz": "an .npz archive of arrays (numpy.savez)",
+    ".mat": "a MATLAB .mat file (scipy.io.loadmat)",
+}
+
+
+def _read_arrays(path: Path, suffix: str) -> dict[str, np.ndarray]:
+    """The named arrays of an ``.npz`` or ``.mat`` file; `ModelFileError` for any unreadable one."""
+    file = str(path)
+    if suffix not in _FORMATS:
+        raise ModelFileError(file, "file", f"unknown format {suffix!r} (use .npz or .mat)")
+    if not path.is_file():
+        raise ModelFileError(file, "file", "no such file")
+    if path.stat().st_size == 0:
+        raise ModelFileError(file, "file", f"is empty, expected {_FORMATS[suffix]}")
+    try:
+        if suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                if not hasattr(z, "files"):
+                    raise ValueError("a single .npy array, not an archive")
+                return {k: z[k] for k in z.files}
+        return {k: v for k, v in scipy.io.loadmat(path).items() if not k.startswith("__")}
+    except OSError as exc:
+        raise ModelFileError(file, "file", f"cannot be read ({exc.strerror or exc})") from None
+    except Exception:  # numpy and scipy raise many kinds (EOFError, MatReadError, pickle, zip)
+        raise ModelFileError(file, "file", f"is not {_FORMATS[suffix]}") from None
 
 
 def _mat_layout(arr: np.ndarray, n: int) -> np.ndarray:

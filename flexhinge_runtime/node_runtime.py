@@ -24,6 +24,8 @@ from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from flexhinge_runtime.ros_args import RosArgsError, check_ros_args, rcl_error_line
+
 EXECUTORS = ("events", "single", "multi", "spin_once")
 #: environment variable naming the executor of a node process started without one
 EXECUTOR_ENV = "FLEXHINGE_EXECUTOR"
@@ -143,13 +145,15 @@ def spin_nodes(
     # An emulator must never reach a real rig on the network: this host only, unless asked.
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     context = Context()
-    # rclpy installs its SIGINT/SIGTERM handlers only for the default context unless asked:
-    # without them SIGTERM kills the process before it can clean up (e.g. finish a bag).
-    rclpy.init(
-        args=list(sys.argv if args is None else args),
-        context=context,
-        signal_handler_options=SignalHandlerOptions.ALL,
-    )
+    argv = list(sys.argv if args is None else args)
+    try:
+        check_ros_args(argv)
+        # rclpy installs its SIGINT/SIGTERM handlers only for the default context unless asked:
+        # without them SIGTERM kills the process before it can clean up (e.g. finish a bag).
+        rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.ALL)
+    except (RosArgsError, RuntimeError) as err:  # rcl refuses its arguments: RCLError
+        print(f"{_program()}: {rcl_error_line(err)}", file=sys.stderr)
+        return 2
     nodes: list[Node] = []
     exit_code = 0
     spinner: Executor | None = None

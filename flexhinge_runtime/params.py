@@ -86,10 +86,12 @@ _TYPE_WORDS = {float: "a number", int: "an integer", str: "a string", bool: "a b
 _ROS_TYPES = {float: "double", int: "integer", str: "string", bool: "bool"}
 
 
-def _fmt(value: float) -> str:
-    """Format a range bound compactly (``1``, ``0.5``, ``inf``)."""
+def _fmt(value: float, integer: bool = False) -> str:
+    """Format a range bound compactly (``1``, ``0.5``, ``inf``); an integer bound exactly."""
     if math.isinf(value):
         return "inf" if value > 0 else "-inf"
+    if integer:
+        return str(int(value))
     return f"{value:g}"
 
 
@@ -156,7 +158,8 @@ class ParamSpec:
         if self.type in (float, int):
             left = "(" if self.low_open or math.isinf(self.low) else "["
             right = ")" if self.high_open or math.isinf(self.high) else "]"
-            return f"{left}{_fmt(self.low)}, {_fmt(self.high)}{right}"
+            integer = self.type is int
+            return f"{left}{_fmt(self.low, integer)}, {_fmt(self.high, integer)}{right}"
         return _TYPE_WORDS[self.type]
 
     def describe(self) -> str:

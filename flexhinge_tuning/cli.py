@@ -11,10 +11,10 @@ The FRF file is what :func:`flexhinge_tuning.frf.save_frf_set` writes.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 
+from flexhinge_runtime.arguments import OneLineParser, number
 from flexhinge_tuning.closed_loop import LOOPS
 from flexhinge_tuning.errors import TuningInputError
 from flexhinge_tuning.thesis import DEFLECTIONS_DEG
@@ -24,7 +24,7 @@ __all__ = ["main"]
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point; returns the exit status."""
-    ap = argparse.ArgumentParser(prog="flexhinge-tune", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="flexhinge-tune", description=__doc__.splitlines()[0])
     ap.add_argument(
         "--model",
         default="model",
@@ -41,22 +41,35 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument(
         "--grid",
-        type=int,
+        type=number("grid", 21, low=2),
         nargs="+",
         default=[21],
         metavar="N",
         help="points per axis (one value, or three: K/gm zeta omega)",
     )
-    ap.add_argument("--ms-min", type=float, default=0.3, help="bound on 1/Ms (default 0.3)")
+    ap.add_argument(
+        "--ms-min",
+        type=number("ms_min", 0.3, low=0.0, high=1.0, high_open=True),
+        default=0.3,
+        help="bound on 1/Ms, in [0, 1) (default 0.3)",
+    )
     ap.add_argument(
         "--ms-loop",
         choices=tuple(LOOPS),
         default="a",
         help="loop the 1/Ms bound is taken on (default a: leafspring A alone)",
     )
-    ap.add_argument("--region-tol", type=float, default=0.02)
     ap.add_argument(
-        "--gm", type=float, default=None, help="gain margin to use (required for RFC on FRF data)"
+        "--region-tol",
+        type=number("region_tol", 0.02, low=0.0),
+        default=0.02,
+        help="optimal region: H2 <= (1 + tol) H2min, tol >= 0 (default 0.02)",
+    )
+    ap.add_argument(
+        "--gm",
+        type=number("gm", 1.0, low=0.0, low_open=True),
+        default=None,
+        help="gain margin to use, > 0 (required for RFC on FRF data)",
     )
     ap.add_argument("--out", default="out/tuning", help="report folder (default out/tuning)")
     ap.add_argument("--no-plots", action="store_true")

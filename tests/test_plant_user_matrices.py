@@ -148,7 +148,7 @@ def test_invalid_files_give_clear_errors(tmp_path: Path) -> None:
     assert info.value.field == "D[1]"
     assert "non-finite" in info.value.problem and "[2, 3]" in info.value.problem
     (tmp_path / "garbage.npz").write_bytes(b"not a zip file")
-    with pytest.raises(ModelFileError, match="cannot be read"):
+    with pytest.raises(ModelFileError, match="is not an .npz archive of arrays"):
         load_user_matrices(tmp_path / "garbage.npz")
     with pytest.raises(ValueError, match=r"outside the range .*\[-8, 8\]"):
         load_user_matrices(make_example(tmp_path / "e.npz")).matrices(8.5)
