@@ -25,6 +25,8 @@ from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from flexhinge_runtime.ros_args import RosArgsError, check_ros_args, rcl_error_line
+
 EXECUTORS = ("events", "single", "multi", "spin_once")
 #: environment variable naming the executor of a node process started without one
 EXECUTOR_ENV = "FLEXHINGE_EXECUTOR"
@@ -149,13 +151,17 @@ def spin_nodes(
     # Python code the main thread runs: often a node's callback, which the executor then logs as
     # a fatal exception.  It is left out while the nodes spin.
     previous_sigint = _leave_sigint_to_rclpy()
-    # rclpy installs its SIGINT/SIGTERM handlers only for the default context unless asked:
-    # without them SIGTERM kills the process before it can clean up (e.g. finish a bag).
-    rclpy.init(
-        args=list(sys.argv if args is None else args),
-        context=context,
-        signal_handler_options=SignalHandlerOptions.ALL,
-    )
+    argv = list(sys.argv if args is None else args)
+    try:
+        check_ros_args(argv)
+        # rclpy installs its SIGINT/SIGTERM handlers only for the default context unless asked:
+        # without them SIGTERM kills the process before it can clean up (e.g. finish a bag).
+        rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.ALL)
+    except (RosArgsError, RuntimeError) as err:  # rcl refuses its arguments: RCLError
+        if previous_sigint is not None:
+            signal.signal(signal.SIGINT, previous_sigint)
+        print(f"{_program()}: {rcl_error_line(err)}", file=sys.stderr)
+        return 2
     nodes: list[Node] = []
     exit_code = 0
     spinner: Executor | None = None
