@@ -7,8 +7,10 @@ Every node of the rig is started through `spin_nodes`, so all of them handle ``-
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -54,12 +56,17 @@ def make_executor(kind: str, context: Context) -> Executor:
 
 
 def spin_until_shutdown(
-    spinner: Executor, context: Context, stop: threading.Event | None = None, once: bool = False
+    spinner: Executor,
+    context: Context,
+    stop: threading.Event | None = None,
+    once: bool = False,
+    busy: bool = False,
 ) -> None:
     """Spin until the context shuts down (or ``stop`` is set), sleeping while idle.
 
     rclpy's EventsExecutor ``spin()`` polls (one core at 100 % while idle, measured here), which
     starves the other processes of a multi-process graph; ``spin_once`` with a timeout blocks.
+    ``busy`` lets an EventsExecutor spin in periods of 1 s instead of 0.1 s.
     """
     events = type(spinner).__name__ == "EventsExecutor"
     if stop is None and not events and not once:
@@ -67,12 +74,15 @@ def spin_until_shutdown(
         return
     stopper = _ShutdownFuture()
     context.on_shutdown(stopper.fire)
+    if isinstance(stop, StopEvent):
+        stop.add_callback(stopper.fire)  # a busy loop never idles: end its spin period now
+    period_s = 1.0 if busy else 0.1
     while context.ok() and not (stop is not None and stop.is_set()):
         if events:
-            # runs the callbacks from C++ for up to 0.1 s, without the per-callback Python loop
-            # of spin_once (~6 % more steps/s); a shutdown stops it after the callback in
+            # runs the callbacks from C++ for up to one period, without the per-callback Python
+            # loop of spin_once (~6 % more steps/s); a shutdown stops it after the callback in
             # progress, so no callback runs on a shut-down context
-            spinner.spin_until_future_complete(stopper.next(), timeout_sec=0.1)
+            spinner.spin_until_future_complete(stopper.next(), timeout_sec=period_s)
         else:
             spinner.spin_once(timeout_sec=0.1)
 
@@ -114,11 +124,96 @@ def _unguarded(publisher: Publisher, method: str, fallback: Callable) -> Callabl
     return found if callable(found) else fallback
 
 
+class StopEvent(threading.Event):
+    """A `threading.Event` that also runs callbacks when it is set (e.g. to end a spin)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._callbacks: list[Callable[[], None]] = []
+
+    def add_callback(self, callback: Callable[[], None]) -> None:
+        """Run ``callback()`` whenever the event is set."""
+        self._callbacks.append(callback)
+
+    def set(self) -> None:
+        """Set the event, then run the callbacks."""
+        super().set()
+        for callback in self._callbacks:
+            callback()
+
+
+class StopSignals:
+    """SIGINT / SIGTERM as a request to stop, taken between two callbacks.
+
+    rclpy's own handlers shut the context down inside the signal handler, that is while a
+    callback or the plant's real-time thread may be publishing: that publish then fails
+    ("[FATAL] ... publisher's context is invalid", "Failed to publish log message to rosout";
+    measured in about half of the stops of a running lockstep graph).  Here a signal only sets
+    `event` and ends the spin period in progress; the spin loop returns between two callbacks,
+    the nodes wind down and close on a live context, and the context is shut down last.  A
+    second signal cuts the wind-down short.  While the nodes are still being built (no
+    callback runs yet) a signal raises `KeyboardInterrupt`, so a long start-up stops at once.
+    """
+
+    def __init__(self) -> None:
+        self.event = StopEvent()
+        self.count = 0
+        #: raise KeyboardInterrupt at a signal (while the nodes are built, before spinning)
+        self.interrupting = True
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+    def _handle(self, signum: int, frame: object) -> None:
+        self.count += 1
+        self.event.set()
+        if self.interrupting:
+            raise KeyboardInterrupt  # e.g. a controller design at start-up: no callback runs yet
+
+
+def wind_down(
+    spinner: Executor, context: Context, nodes: Sequence[Node], stop: StopSignals, grace_s: float
+) -> None:
+    """Give nodes that ask for it the time to leave the graph as they found it.
+
+    A node with a ``stop_requested()`` method gets it called once the stop is asked for; it
+    returns a `rclpy.task.Future` to spin until (e.g. the identification restoring the
+    dampers, the setpoint and the plant's ``required_commands``), or ``None``.  The spin ends
+    when every such future is done, after ``grace_s``, or at a second signal.
+    """
+    pending = []
+    for node in nodes:
+        requested = getattr(node, "stop_requested", None)
+        future = requested() if requested is not None else None
+        if future is not None:
+            pending.append(future)
+    signals = stop.count
+    deadline = time.monotonic() + grace_s
+    while (
+        pending
+        and context.ok()
+        and stop.count <= signals
+        and time.monotonic() < deadline
+        and not all(f.done() for f in pending)
+    ):
+        spinner.spin_once(timeout_sec=0.05)
+
+
 def spin_nodes(
     make_nodes: Callable[[Context], Sequence[Node]],
     args: Sequence[str] | None = None,
     executor: str | None = None,
     busy: bool = False,
+    grace_s: float = 5.0,
 ) -> int:
     """Initialise rclpy, build nodes, spin them under one executor until shutdown.
 
@@ -131,8 +226,10 @@ def spin_nodes(
     executor : str, optional
         Executor kind, see `make_executor`; default: ``$FLEXHINGE_EXECUTOR`` or ``events``.
     busy : bool
-        Let an EventsExecutor poll (``spin()``: one core at 100 %, ~25 % more steps/s in a
-        composed lockstep graph) instead of sleeping when idle.
+        Let an EventsExecutor run its callbacks without sleeping between spin periods (see
+        `spin_until_shutdown`).
+    grace_s : float
+        Longest wind-down after SIGINT / SIGTERM (see `wind_down`).
 
     Returns
     -------
@@ -143,45 +240,48 @@ def spin_nodes(
     # An emulator must never reach a real rig on the network: this host only, unless asked.
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     context = Context()
-    # rclpy installs its SIGINT/SIGTERM handlers only for the default context unless asked:
-    # without them SIGTERM kills the process before it can clean up (e.g. finish a bag).
+    # The signals are this process's own (`StopSignals`), not rclpy's.
     rclpy.init(
         args=list(sys.argv if args is None else args),
         context=context,
-        signal_handler_options=SignalHandlerOptions.ALL,
+        signal_handler_options=SignalHandlerOptions.NO,
     )
     nodes: list[Node] = []
     exit_code = 0
     spinner: Executor | None = None
-    try:
-        nodes = list(make_nodes(context))
-        kind = executor or os.environ.get(EXECUTOR_ENV, "events")
-        spinner = make_executor(kind, context)
-        for node in nodes:
-            spinner.add_node(node)
-        if busy and kind == "events":
-            spinner.spin()
-        else:
-            spin_until_shutdown(spinner, context, once=kind == "spin_once")
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as err:
-        # Bad start-up parameters (ParameterError, model file errors): one clear line, no trace.
-        print(f"{_program()}: {err}", file=sys.stderr)
-        exit_code = 2
-    except Exception:
-        if context.ok():
-            raise
-        # A callback in flight when Ctrl-C / SIGTERM shut the context down: not an error.
-    finally:
-        if spinner is not None:
-            spinner.shutdown()
-        for node in nodes:
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    with StopSignals() as stop:
+        try:
+            nodes = list(make_nodes(context))
+            kind = executor or os.environ.get(EXECUTOR_ENV, "events")
+            spinner = make_executor(kind, context)
+            for node in nodes:
+                spinner.add_node(node)
+            stop.interrupting = False
+            if not stop.event.is_set():
+                spin_until_shutdown(
+                    spinner, context, stop.event, once=kind == "spin_once", busy=busy
+                )
+            if stop.event.is_set() and context.ok():
+                wind_down(spinner, context, nodes, stop, grace_s)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except ValueError as err:
+            # Bad start-up parameters (ParameterError, model file errors): one clear line.
+            print(f"{_program()}: {err}", file=sys.stderr)
+            exit_code = 2
+        except Exception:
+            if context.ok():
+                raise
+            # A callback in flight when the context was shut down from outside: not an error.
+        finally:
+            if spinner is not None:
+                spinner.shutdown()
+            for node in nodes:
+                close = getattr(node, "close", None)
+                if close is not None:
+                    close()
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
     return exit_code
 
 
