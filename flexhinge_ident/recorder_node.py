@@ -219,11 +219,12 @@ class BagRecorder:
         def on_message(data: bytes) -> None:
             if self.writer is None:
                 return
-            if is_clock:
+            if is_clock:  # recorded at its own time, and the sim time of what follows
                 sec, nanosec = _TIME.unpack_from(data, 4)
                 self._clock_ns = sec * 1_000_000_000 + nanosec
                 if self._held:
                     self._release_held()
+                self._record(stats, data, self._now_ns())
             elif stats.stepped:  # a rig sample or command
                 step = step_of(data)
                 if step < self._from_step:

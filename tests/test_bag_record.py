@@ -172,6 +172,22 @@ def _assert_contiguous_and_equal(by_step, published, last_step: int | None = Non
             assert np.allclose(rows[step], published[name][step], rtol=0, atol=0), (name, step)
 
 
+def _assert_clock_recorded(bag: Path, first_step: int, last_step: int) -> None:
+    """/clock is in the bag: one message per ``clock_publish_every`` (10) steps, in order."""
+    with AnyReader([bag], default_typestore=get_typestore(Stores.EMPTY)) as reader:
+        clock = [c for c in reader.connections if c.topic == "/clock"]
+        assert clock, "no /clock connection in the bag"
+        stamps_ns = [
+            (lambda m: m.clock.sec * 1_000_000_000 + m.clock.nanosec)(
+                reader.deserialize(d, c.msgtype)
+            )
+            for c, _, d in reader.messages(connections=clock)
+        ]
+    steps = [ns * 2000 // 1_000_000_000 for ns in stamps_ns]
+    expected = [k for k in range(first_step, last_step + 1) if k % 10 == 0]
+    assert steps == expected, (steps[:3], steps[-3:], expected[:3], expected[-3:])
+
+
 def test_sigterm_leaves_a_complete_bag_with_every_message_the_graph_published(rig, tmp_path):
     bag = tmp_path / "sigterm"
     child = _start_recorder(rig, bag, "--flush-period", "0.2")
@@ -189,6 +205,7 @@ def test_sigterm_leaves_a_complete_bag_with_every_message_the_graph_published(ri
     assert first <= 3  # recording began before the graph moved on from step 1
     assert counts[topics.SENSORS.name] == 4000 - first + 1
     assert sum(counts.values()) == reported
+    _assert_clock_recorded(bag, first, 4000)
     # the mcap library agrees on the counts and the file validates
     (mcap_file,) = bag.glob("*.mcap")
     with open(mcap_file, "rb") as f:
@@ -287,7 +304,9 @@ def test_a_plain_recorder_of_chosen_topics_takes_types_and_qos_from_the_graph(ri
     bag = tmp_path / "chosen"
     talker = rig.recorder.create_publisher(String, "/chatter", 50)
     before = rig.recorder.count_subscribers("/chatter")
-    child = Child(["record", "-o", str(bag), "--progress", "0.2", "/chatter", "/rig/sensors"])
+    child = Child(
+        ["record", "-o", str(bag), "--progress", "0.2", "/chatter", "/rig/sensors", "/clock"]
+    )
     deadline = time.monotonic() + 30.0
     while rig.recorder.count_subscribers("/chatter") <= before:  # found /chatter in the graph
         assert time.monotonic() < deadline, child.lines[-5:]
@@ -303,6 +322,7 @@ def test_a_plain_recorder_of_chosen_topics_takes_types_and_qos_from_the_graph(ri
         assert {c.topic: c.msgtype for c in reader.connections} == {
             "/chatter": "std_msgs/msg/String",
             "/rig/sensors": "flexhinge_msgs/msg/SensorSample",
+            "/clock": "rosgraph_msgs/msg/Clock",
         }
         chatter = [
             reader.deserialize(d, c.msgtype).data
@@ -315,3 +335,7 @@ def test_a_plain_recorder_of_chosen_topics_takes_types_and_qos_from_the_graph(ri
         # as rosbag2 records it: what discovery tells (no history / depth over the wire)
         assert (qos.reliability.name, qos.durability.name) == ("RELIABLE", "VOLATILE")
     assert chatter == [f"hello {k}" for k in range(40)]
+    with AnyReader([bag], default_typestore=get_typestore(Stores.EMPTY)) as reader:
+        sensors = [c for c in reader.connections if c.topic == "/rig/sensors"]
+        first = min(reader.deserialize(d, c.msgtype).step for c, _, d in reader.messages(sensors))
+    _assert_clock_recorded(bag, first, 300)

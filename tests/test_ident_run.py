@@ -158,6 +158,9 @@ def test_four_deflection_run_in_lockstep_completes_unattended_with_a_complete_ba
     excitation = series["/rig/excitation"]
     steps = sorted(series["/rig/sensors"])
     assert steps == list(range(steps[0], steps[-1] + 1))  # every sample, no gap
+    # /clock is recorded too: every 10th step (clock_publish_every) of the recorded span
+    clock_steps = [k for k in steps if k % 10 == 0]
+    assert data["counts"].get("/clock") == len(clock_steps), data["counts"]
     in_chirp = set()
     peaks: list[float] = []
     ratios: dict[str, list[float]] = {}
