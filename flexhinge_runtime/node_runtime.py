@@ -160,6 +160,8 @@ class StopSignals:
         self.count = 0
         #: raise KeyboardInterrupt at a signal (while the nodes are built, before spinning)
         self.interrupting = True
+        #: the process ends after this long past the first signal, however far the stop got
+        self.exit_after_s = 30.0
         self._previous: dict[int, object] = {}
 
     def __enter__(self) -> StopSignals:
@@ -175,9 +177,32 @@ class StopSignals:
 
     def _handle(self, signum: int, frame: object) -> None:
         self.count += 1
+        if self.count == 1:
+            _exit_if_stuck(self.exit_after_s)
         self.event.set()
         if self.interrupting:
             raise KeyboardInterrupt  # e.g. a controller design at start-up: no callback runs yet
+
+
+def _exit_if_stuck(after_s: float) -> None:
+    """End the process ``after_s`` from now unless it has ended by itself.
+
+    Seen once in many stops: Fast DDS's participant teardown (``rmw_destroy_node`` ->
+    ``DomainParticipant::set_listener``) spinning for minutes at 100 % of a core.  A process
+    asked to stop must stop: after ``after_s`` it says where and exits with status 1.
+    """
+
+    def watch() -> None:
+        time.sleep(after_s)
+        print(
+            f"{_program()}: not stopped {after_s:g} s after the signal (stuck in the middleware's "
+            "teardown); exiting",
+            file=sys.stderr,
+            flush=True,
+        )
+        os._exit(1)
+
+    threading.Thread(target=watch, name="stop-watchdog", daemon=True).start()
 
 
 def wind_down(
