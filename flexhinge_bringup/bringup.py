@@ -6,7 +6,9 @@ Nodes: ``plant``, ``nominal_holder``, ``shaker_holder``, ``damper_a``, ``damper_
     every node in this process under one executor (an EventsExecutor by default): much faster,
     since the loop's cost is in messages and wake-ups, not in the maths;
 ``--mode multiprocess``
-    each node its own process, as on a real rig's distributed set-up (``ros2 run`` each).
+    each node its own process, as on a real rig's distributed set-up (``ros2 run`` each); a
+    node that crashes is reported in one line while the others go on, and ``--respawn``
+    starts it again.
 
 Both stop cleanly on Ctrl-C / SIGTERM.  Arguments after ``--ros-args`` go to every node.
 """
@@ -65,9 +67,107 @@ def node_command(name: str, ros_args: Sequence[str]) -> list[str]:
     return [sys.executable, "-c", code, "--ros-args", *ros_args]
 
 
-def run_multiprocess(names: Sequence[str], ros_args: Sequence[str]) -> int:
-    """Start each node in its own process; stop all of them on SIGINT/SIGTERM or if one exits."""
-    procs: dict[str, subprocess.Popen] = {}
+def _exit_reason(code: int) -> str:
+    """``exited with 3`` / ``killed by SIGKILL``."""
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exited with {code}"
+
+
+def _end_with_parent() -> None:
+    """In a node process before it starts: SIGTERM when the bring-up dies (even by SIGKILL)."""
+    try:
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass  # not Linux: the nodes outlive a killed bring-up
+
+
+class NodeProcesses:
+    """The node processes of a multi-process graph, watched: a crash is reported, not fatal.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Nodes to run (keys of `NODES`).
+    ros_args : sequence of str
+        ``--ros-args`` arguments of every node.
+    respawn : bool
+        Start a node again when it ends while the graph runs (as ``respawn`` in a ROS launch
+        file), after ``respawn_delay_s``.
+    """
+
+    def __init__(
+        self,
+        names: Sequence[str],
+        ros_args: Sequence[str],
+        respawn: bool = False,
+        respawn_delay_s: float = 1.0,
+    ) -> None:
+        self.names = list(names)
+        self.ros_args = list(ros_args)
+        self.respawn = respawn
+        self.respawn_delay_s = respawn_delay_s
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.crashes = 0
+        self._respawn_at: dict[str, float] = {}
+
+    def start(self, name: str) -> None:
+        """Start (or restart) one node in its own session (a Ctrl-C reaches only the bring-up)."""
+        self.procs[name] = subprocess.Popen(
+            node_command(name, self.ros_args), start_new_session=True, preexec_fn=_end_with_parent
+        )
+
+    def watch(self) -> bool:
+        """Report nodes that ended, respawn them when due; False once no node is left."""
+        now = time.monotonic()
+        for name, proc in list(self.procs.items()):
+            if proc.poll() is None:
+                continue
+            del self.procs[name]
+            self.crashes += 1
+            then = f"respawning in {self.respawn_delay_s:g} s" if self.respawn else "not respawned"
+            print(
+                f"flexhinge-bringup: {name} {_exit_reason(proc.returncode)}; "
+                f"the other nodes go on; {then}",
+                file=sys.stderr,
+                flush=True,
+            )
+            if self.respawn:
+                self._respawn_at[name] = now + self.respawn_delay_s
+        for name, due in list(self._respawn_at.items()):
+            if now >= due:
+                del self._respawn_at[name]
+                self.start(name)
+                print(f"flexhinge-bringup: {name} respawned", file=sys.stderr, flush=True)
+        return bool(self.procs or self._respawn_at)
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """SIGTERM to every node, SIGKILL to those still running after ``timeout_s``."""
+        self._respawn_at.clear()
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + timeout_s
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def run_multiprocess(names: Sequence[str], ros_args: Sequence[str], respawn: bool = False) -> int:
+    """Start each node in its own process until SIGINT/SIGTERM (or until every node has ended).
+
+    A node that ends meanwhile is reported in one line and, with ``respawn``, started again;
+    the others go on.  Returns 0, or 1 if a node ended before the stop.
+    """
     stopping = False
 
     def stop(signum, frame):
@@ -75,31 +175,15 @@ def run_multiprocess(names: Sequence[str], ros_args: Sequence[str]) -> int:
         stopping = True
 
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    graph = NodeProcesses(names, ros_args, respawn=respawn)
     try:
         for name in names:
-            procs[name] = subprocess.Popen(node_command(name, ros_args), start_new_session=True)
-        exit_code = 0
-        while not stopping:
-            for name, proc in procs.items():
-                if proc.poll() is not None:
-                    print(
-                        f"flexhinge-bringup: {name} exited with {proc.returncode}", file=sys.stderr
-                    )
-                    exit_code = exit_code or proc.returncode or 1
-                    stopping = True
+            graph.start(name)
+        while not stopping and graph.watch():
             time.sleep(0.1)
-        return exit_code
+        return 1 if graph.crashes else 0
     finally:
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + 10.0
-        for proc in procs.values():
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        graph.stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
@@ -129,6 +213,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--nodes", default=",".join(NODES), help=f"comma-separated subset of {', '.join(NODES)}"
     )
+    parser.add_argument(
+        "--respawn",
+        action="store_true",
+        help="multiprocess: start a node again when it ends while the graph runs",
+    )
     return parser
 
 
@@ -156,7 +245,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if args.mode == "multiprocess":
         os.environ[EXECUTOR_ENV] = args.executor
-        return run_multiprocess(names, ros_args)
+        return run_multiprocess(names, ros_args, respawn=args.respawn)
     return spin_nodes(
         lambda context: make_nodes(context, names),
         ["flexhinge-bringup", "--ros-args", *ros_args],
