@@ -25,8 +25,9 @@ One run:
    and shut down (exit code 0, or 1 with the reason if the run failed).
 
 A progress line on stderr shows the phase, the deflection, the chirp period and the bag.  SIGINT /
-SIGTERM finish the bag at once (the graph is then not restored: the plant declares the excitation
-channel lost after its ``command_timeout_s`` and goes on).
+SIGTERM finish the bag at once and restore the graph as in step 5 (`IdentNode.stop_requested`);
+a second signal, or a SIGKILL, leaves it unrestored: the plant then drops the excitation from its
+lockstep after its ``command_timeout_s`` and goes on.
 
 Start with ``flexhinge-ident`` (or ``ros2 run flexhinge_ident ident``).
 """
@@ -46,6 +47,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.task import Future
 from std_msgs.msg import String
 
 from flexhinge_ident import ident_topics
@@ -140,6 +142,7 @@ class IdentNode(Node):
         self._run_step0 = 0
         self._sync_deadline = 0.0
         self._closed = False
+        self._restored = Future()  # done once the graph is restored
         self._progress_tty = sys.stderr.isatty()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.1, self._tick, clock=steady)
@@ -547,6 +550,8 @@ class IdentNode(Node):
         self._chain(steps, self._shutdown)
 
     def _shutdown(self) -> None:
+        if not self._restored.done():
+            self._restored.set_result(self.state == "restore")
         if self.state != "failed":
             self.state = "failed" if self.failure else "done"
         if self.state == "done":
@@ -579,12 +584,40 @@ class IdentNode(Node):
         elif self.state == "sync":
             self._print("sync: waiting until the plant waits for the excitation")
 
+    def stop_requested(self) -> Future | None:
+        """SIGINT / SIGTERM: finish the bag, then put the graph back as it was found.
+
+        Returns a future completed once ``required_commands``, the dampers and the setpoint are
+        restored (`flexhinge_runtime.node_runtime.wind_down` spins until then); ``None`` when
+        there is nothing to restore.  Meanwhile the node goes on answering the plant's samples
+        (with zero), so the lockstep does not wait for it.
+        """
+        if self.state == "restore":
+            return self._restored  # the run has ended and is restoring the graph already
+        interrupted = self.state in ("wait_graph", "snapshot", "configure", "sync", "run", "tail")
+        if not interrupted or not self.original:
+            return None
+        if not self.failure:
+            self.failure = f"interrupted in state {self.state}"
+            self.get_logger().warning(f"{self.failure}: finishing the bag, restoring the graph")
+        self._finish_recording()
+        self._restore()
+        return self._restored
+
     def close(self) -> None:
         """Finish the bag (on shutdown, Ctrl-C or SIGTERM included)."""
         if self._closed:
             return
         self._closed = True
-        interrupted = self.state in ("wait_graph", "snapshot", "configure", "run", "tail")
+        interrupted = self.state in (
+            "wait_graph",
+            "snapshot",
+            "configure",
+            "sync",
+            "run",
+            "tail",
+            "restore",
+        )
         if interrupted and not self.failure:
             self.failure = f"interrupted in state {self.state}"
         if self.writer is None:
@@ -592,11 +625,17 @@ class IdentNode(Node):
                 self._print("interrupted before the run started: no bag written", final=True)
             return
         self._finish_recording()
-        if interrupted and self.original:
+        if (
+            interrupted
+            and self.original
+            and not self._restored.done()
+            or (self._restored.done() and not self._restored.result())
+        ):
             plant = self.original.get(self._client(self.settings.plant_node).remote_node_name, {})
             self._print(
-                "interrupted: the graph was not restored; the plant declares the excitation lost "
-                "after its command_timeout_s and goes on. Restore with: flexhinge-param set "
+                "interrupted: the graph was not restored; the plant drops the excitation from "
+                "its lockstep after its command_timeout_s and goes on. Restore with: "
+                "flexhinge-param set "
                 f"{self.settings.plant_node} required_commands:="
                 f"{plant.get('required_commands', '')!r}",
                 final=True,

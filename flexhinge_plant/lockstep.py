@@ -58,6 +58,19 @@ class LockstepGate:
         if not self.timeout_s > 0:
             raise ValueError(f"command_timeout_s must be > 0, got {self.timeout_s}")
 
+    def require(self, required: tuple[str, ...]) -> None:
+        """Change the channels waited for; a channel no longer required is forgotten.
+
+        Forgotten means: no longer lost (its diagnostic clears), no longer armed (when it is
+        required again, e.g. by the next identification run, the plant waits for its first
+        answer without a timeout, as at start-up), no value held.
+        """
+        for channel in set(self.required) - set(required):
+            self.lost.discard(channel)
+            self.armed.discard(channel)
+            self.values.pop(channel, None)
+        self.required = tuple(required)
+
     def open_step(self, step: int, now_s: float) -> None:
         """Start waiting for the commands that answer sample ``step``."""
         self.step = step

@@ -14,6 +14,8 @@ lockstep (default)
     (controllers answer a re-sent sample with the command they already computed), and a command
     channel that was heard once and then stays silent for ``command_timeout_s`` is declared lost
     (watchdog): its actuator is zeroed, a diagnostic names it, and the loop goes on without it.
+    A silent ``excitation`` (the identification's participant, e.g. killed) is dropped from
+    ``required_commands`` instead: the samples stop waiting for it and the diagnostic clears.
 realtime
     A thread paces the plant on the wall clock.  Each period it applies the latest command of
     every channel; a command that has not answered the previous sample is late: its last value
@@ -41,6 +43,7 @@ from flexhinge_msgs.msg import ActuatorSample, LoopStatistics, SensorSample
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from flexhinge_plant import plant_params
@@ -188,7 +191,7 @@ class PlantNode(Node):
         if self.gate is None:
             self.gate = LockstepGate(settings.required_commands, settings.command_timeout_s)
         else:
-            self.gate.required = settings.required_commands
+            self.gate.require(settings.required_commands)
             self.gate.timeout_s = settings.command_timeout_s
             if self.mode == "lockstep" and self.gate.ready():
                 self._maybe_advance()
@@ -213,12 +216,33 @@ class PlantNode(Node):
         return on_command
 
     def _gate_event(self, event: GateEvent) -> None:
+        if event.lost and event.channel == "excitation":
+            self._drop_participant(event)
+            return
         if event.lost:
             text = f"command channel {event.channel} lost at step {event.step}: actuator zeroed"
             self.get_logger().error(text)
         else:
             text = f"command channel {event.channel} back at step {event.step}"
             self.get_logger().info(text)
+        self._events.append(text)
+        self._publish_status()
+
+    def _drop_participant(self, event: GateEvent) -> None:
+        """The excitation's participant went silent (e.g. killed): the lockstep goes on without.
+
+        ``excitation`` leaves ``required_commands`` (the parameter says so too), so the samples
+        no longer wait for it and the diagnostic is "running" again.
+        """
+        kept = ",".join(c for c in self.settings.required_commands if c != event.channel)
+        result = self.set_parameters([Parameter("required_commands", value=kept)])[0]
+        text = (
+            f"{event.channel} silent for {self.settings.command_timeout_s:g} s at step "
+            f"{event.step}: dropped from the lockstep (required_commands {kept!r})"
+        )
+        if not result.successful:  # cannot happen for a subset of valid channels
+            text += f"; not applied: {result.reason}"
+        self.get_logger().warning(text)
         self._events.append(text)
         self._publish_status()
 

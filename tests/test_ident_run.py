@@ -262,56 +262,114 @@ def test_closed_loop_run_leaves_the_dampers_as_they_are(tmp_path):
     assert _response_over_noise(kept_periods(d), data["series"], 3) > 5.0  # V1a -> V1b
 
 
-def test_sigterm_during_a_run_still_leaves_a_complete_bag(tmp_path):
+def _start_ident(bag: Path, deflections: str = "2.8,8.5") -> subprocess.Popen:
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "flexhinge_ident.ident_cli",
+            "--deflections",
+            deflections,
+            "--period",
+            "1.0",
+            "--periods",
+            "6",
+            "--settle",
+            "0.2",
+            "--tolerance",
+            "0",
+            "--progress",
+            "0.2",
+            "-o",
+            str(bag),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
+    )
+
+
+def _read_until(ident: subprocess.Popen, text: str, timeout_s: float = 90.0) -> list[str]:
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    for line in ident.stderr:
+        lines.append(line)
+        if text in line or time.monotonic() > deadline:
+            break
+    return lines
+
+
+#: the graph as the interrupted run found it
+_FOUND = [f"damper_{d}:{p}" for d in "ab" for p in ("law:=ppf", "gm:=5.0", "omega_par_hz:=50.0")]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_run_leaves_a_complete_bag_and_the_graph_as_it_was_found(tmp_path, sig):
     bag = tmp_path / "interrupted"
-    with ComposedRig() as rig:
+    with ComposedRig(overrides=_FOUND) as rig:
         rig.set("plant", max_steps=0)
         rig.spin_in_background()
-        ident = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "flexhinge_ident.ident_cli",
-                "--deflections",
-                "0,8.5",
-                "--period",
-                "1.0",
-                "--periods",
-                "6",
-                "--settle",
-                "0.2",
-                "--tolerance",
-                "0",
-                "--progress",
-                "0.2",
-                "-o",
-                str(bag),
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-            env=_env(),
+        ident = _start_ident(bag)
+        lines = _read_until(ident, "exciting F, period 2/6")
+        during = (
+            rig.plant.settings.required_commands,
+            rig.node("damper_a").get_parameter("law").value,
+            rig.node("nominal_holder").get_parameter("deflection_deg").value,
         )
-        lines: list[str] = []
-        deadline = time.monotonic() + 90
-        for line in ident.stderr:
-            lines.append(line)
-            if "exciting F, period 2/6" in line or time.monotonic() > deadline:
-                break
-        ident.send_signal(signal.SIGTERM)
+        ident.send_signal(sig)
         rest = ident.stderr.read()
         ident.stderr.close()
         code = ident.wait(timeout=30)
+        after = (
+            rig.plant.settings.required_commands,
+            rig.node("damper_a").get_parameter("law").value,
+            rig.node("damper_b").get_parameter("law").value,
+            rig.node("nominal_holder").get_parameter("deflection_deg").value,
+        )
+        step = rig.plant.step
+        time.sleep(0.5)
+        moving = rig.plant.step > step  # the lockstep does not wait for the excitation
         rig.stop_background()  # before the executor goes (ComposedRig.close)
+    assert during == (("torque", "force", "v1a", "v2a", "excitation"), "off", 2.8)
     assert code == 1, "".join(lines[-3:]) + rest  # interrupted: not a completed run
-    assert "interrupted" in rest and "required_commands" in rest
+    assert "interrupted" in rest and "not restored" not in rest, rest
+    assert after == (("torque", "force", "v1a", "v2a"), "ppf", "ppf", 0.0)
+    assert moving
     data = _read(bag)  # rosbags opens it: summary, footer and metadata.yaml are there
     assert data["custom"]["failure"].startswith("interrupted")
     (d,) = data["definitions"]
-    assert d["deflection_deg"] == 0.0
+    assert d["deflection_deg"] == 2.8
     sensors = sorted(data["series"]["/rig/sensors"])
     assert sensors == list(range(sensors[0], sensors[-1] + 1))
     assert sensors[-1] > d["start_step"] + d["period_samples"]
+
+
+def test_after_sigkill_the_plant_drops_the_lost_participant_and_its_diagnostic_clears(tmp_path):
+    with ComposedRig() as rig:
+        rig.set("plant", max_steps=0)
+        rig.spin_in_background()
+        ident = _start_ident(tmp_path / "killed")
+        _read_until(ident, "exciting F, period 2/6")
+        assert "excitation" in rig.plant.settings.required_commands
+        ident.kill()
+        ident.wait(timeout=30)
+        ident.stderr.close()
+        killed_at = time.monotonic()
+        timeout_s = rig.plant.settings.command_timeout_s
+        while "excitation" in rig.plant.settings.required_commands:
+            assert time.monotonic() - killed_at < timeout_s + 5.0, "excitation never dropped"
+            time.sleep(0.05)
+        dropped_after_s = time.monotonic() - killed_at
+        step = rig.plant.step
+        time.sleep(1.0)  # > statistics_period_s: a fresh diagnostic is out
+        assert rig.plant.step > step + 100  # the lockstep goes on without it
+        (last,) = rig.recorder.diagnostics[-1].status
+        rig.stop_background()
+    assert rig.plant.settings.required_commands == ("torque", "force", "v1a", "v2a")
+    assert dropped_after_s >= timeout_s
+    assert (last.level, last.message) == (b"\x00", "running"), (last.level, last.message)
+    print(f"SIGKILL: excitation dropped from the lockstep {dropped_after_s:.2f} s after the kill")
 
 
 def _composed_run(bag: Path) -> None:

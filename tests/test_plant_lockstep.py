@@ -43,3 +43,25 @@ def test_bad_gate_settings_are_rejected_by_name():
         LockstepGate(("torque", "thrust"), timeout_s=1.0)
     with pytest.raises(ValueError, match="command_timeout_s"):
         LockstepGate(("torque",), timeout_s=0.0)
+
+
+def test_a_channel_no_longer_required_is_forgotten_lost_armed_and_value():
+    gate = LockstepGate(("torque", "excitation"), timeout_s=1.0)
+    gate.open_step(0, 0.0)
+    gate.record("torque", 0, 0.5)
+    gate.record("excitation", 0, (1.0, 0.0, 0.0, 0.0))
+    gate.open_step(1, 10.0)
+    gate.record("torque", 1, 0.5)
+    (event,) = gate.expire(11.5)  # the excitation's participant went silent
+    assert (event.channel, event.lost) == ("excitation", True)
+    assert gate.lost == {"excitation"}
+    gate.require(("torque",))
+    assert gate.lost == set() and "excitation" not in gate.armed
+    assert gate.value("excitation", None) is None
+    # required again (the next run): waited for without a timeout until it answers once
+    gate.require(("torque", "excitation"))
+    gate.open_step(2, 20.0)
+    gate.record("torque", 2, 0.5)
+    assert gate.expire(100.0) == [] and not gate.ready()
+    gate.record("excitation", 2, (0.0, 0.0, 0.0, 0.0))
+    assert gate.ready()
