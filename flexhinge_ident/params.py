@@ -135,6 +135,15 @@ RECORDER_SPECS: dict[str, ParamSpec] = spec_table(
             "bag directory to create; '' = rig_<date>-<time> in the working directory",
         ),
         *_COMMON_RECORD,
+        ParamSpec(
+            "join_lockstep",
+            bool,
+            True,
+            "",
+            "when the plant runs in lockstep, join its loop (channel 'recorder'): the plant "
+            "waits until each sample is written, so nothing is lost; false: record alongside",
+        ),
+        ParamSpec("plant_node", str, "/plant", "", "the plant node whose lockstep to join"),
     )
 )
 RECORDER_READ_ONLY = tuple(n for n in RECORDER_SPECS if n != "progress_period_s")
@@ -431,6 +440,8 @@ class RecorderSettings:
     flush_period_s: float
     time_source: str
     progress_period_s: float
+    join_lockstep: bool = False
+    plant_node: str = "/plant"
 
 
 def _record_settings(v: dict[str, Any]) -> dict[str, Any]:
@@ -454,7 +465,12 @@ def _record_settings(v: dict[str, Any]) -> dict[str, Any]:
 def validate_recorder(values: dict[str, Any]) -> RecorderSettings:
     """Validate a complete recorder parameter set."""
     v = {name: spec.check(values[name]) for name, spec in RECORDER_SPECS.items()}
-    return RecorderSettings(output=v["output"], **_record_settings(v))
+    return RecorderSettings(
+        output=v["output"],
+        join_lockstep=v["join_lockstep"],
+        plant_node=v["plant_node"],
+        **_record_settings(v),
+    )
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,8 @@ times are sim time: a rig loop message (sample, command, excitation, applied act
 at the stamp of the sample it belongs to, any other message at the last ``/clock`` received.
 Every ``flush_period_s`` of wall time the chunk in progress is written out, so a recorder killed
 with SIGKILL loses at most that much;
-SIGINT / SIGTERM end with a finished bag (`RecorderNode.close`).
+SIGINT / SIGTERM end with a finished bag (`RecorderNode.close`).  When the plant runs in lockstep,
+``flexhinge-bag record`` joins its loop (`LockstepMembership`), so it loses nothing.
 
 Start with ``flexhinge-bag record`` (or ``ros2 run flexhinge_ident bag record``).
 """
@@ -20,14 +21,17 @@ import datetime
 import struct
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 
 from flexhinge_ident import ident_topics
 from flexhinge_ident.bag_writer import BagWriter
@@ -35,6 +39,7 @@ from flexhinge_ident.params import (
     RECORDER_READ_ONLY,
     RECORDER_SPECS,
     RecorderSettings,
+    parse_list,
     validate_recorder,
 )
 from flexhinge_ident.ros_qos import qos_to_record
@@ -127,6 +132,8 @@ class BagRecorder:
         )
         self.bytes = 0
         self.started_wall = time.monotonic()
+        #: called with the step of every sensor sample written (see `LockstepMembership`)
+        self.on_sample_written: Callable[[int], None] | None = None
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._discover()
         node.create_timer(0.5, self._discover, clock=steady)
@@ -215,6 +222,7 @@ class BagRecorder:
 
     def _callback(self, stats: TopicStats):
         is_clock = stats.name == topics.CLOCK_TOPIC.name
+        is_sample = stats.name == topics.SENSORS.name
 
         def on_message(data: bytes) -> None:
             if self.writer is None:
@@ -234,6 +242,8 @@ class BagRecorder:
                     self._record(stats, data, sec * 1_000_000_000 + nanosec, step)
                 else:
                     self._record(stats, data, self._now_ns(), step)
+                if is_sample and self.on_sample_written is not None:
+                    self.on_sample_written(step)
             elif self._use_clock and self._clock_ns is None:
                 self._hold(stats, data)  # no sim time yet: wait for the first /clock
             else:
@@ -341,6 +351,138 @@ class BagRecorder:
         )
 
 
+class LockstepMembership:
+    """The recorder as a participant of the plant's lockstep (channel ``recorder``).
+
+    A recorder in another process takes the messages slower than a composed lockstep loop makes
+    them, and the publishers keep only `topics.LOCKSTEP_DEPTH` samples for it: measured, 365 of
+    4,028 samples lost after a 3 s stall.  Joined, the recorder answers every sensor sample it
+    has written on `topics.RECORDER_ACK` and the plant waits for that answer as for a command, so
+    the loop runs at the recorder's pace and nothing is lost.  Joining adds ``recorder`` to the
+    plant's ``required_commands`` (when the plant runs in lockstep); `leave` takes it out again.
+    A recorder killed with SIGKILL is dropped by the plant after its ``command_timeout_s``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The recorder's node.
+    plant_node : str
+        Name of the plant node.
+    on_settled : callable
+        Called once the recorder has joined, or knows that it records alongside (no plant
+        within ``find_timeout_s``, a plant in real time, a refusal).
+    find_timeout_s : float
+        Wall time to wait for the plant's parameter services.
+    """
+
+    CHANNEL = "recorder"
+
+    def __init__(
+        self,
+        node: Node,
+        plant_node: str,
+        on_settled: Callable[[], None],
+        find_timeout_s: float = 3.0,
+    ) -> None:
+        self.node = node
+        self.on_settled = on_settled
+        self._find_deadline = time.monotonic() + find_timeout_s
+        self.plant_node = plant_node if plant_node.startswith("/") else "/" + plant_node
+        self.client = AsyncParameterClient(node, self.plant_node)
+        ack = topics.RECORDER_ACK
+        self._ack = ack.message_type()()
+        self._publisher = node.create_publisher(ack.message_type(), ack.name, ack.qos("lockstep"))
+        self.joined = False
+        self.left = Future()
+        self._leaving = False
+        self._timer = node.create_timer(
+            0.2, self._try_join, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+
+    def acknowledge(self, step: int) -> None:
+        """Tell the plant that sample ``step`` is written."""
+        self._ack.data = step
+        self._publisher.publish(self._ack)
+
+    def _settle(self) -> None:
+        if self._timer is not None:
+            self.node.destroy_timer(self._timer)
+            self._timer = None
+        self.on_settled()
+
+    def _try_join(self) -> None:
+        if self._leaving:
+            return
+        if not self.client.services_are_ready():
+            if time.monotonic() > self._find_deadline:
+                self._settle()  # no plant: record alongside whatever publishes
+            return
+        self.node.destroy_timer(self._timer)
+        self._timer = None
+        future = self.client.get_parameters(["required_commands", "time_mode"])
+        future.add_done_callback(self._got_plant)
+
+    def _got_plant(self, future: Future) -> None:
+        try:
+            required, mode = (parameter_value_to_python(v) for v in future.result().values)
+        except Exception as err:  # noqa: BLE001 - the plant went away: record alongside
+            self.node.get_logger().warning(f"cannot join the lockstep of {self.plant_node}: {err}")
+            self._settle()
+            return
+        channels = parse_list(str(required))
+        if self._leaving or mode != "lockstep":
+            self._settle()  # real time: drops are counted and reported instead
+            return
+        if self.CHANNEL in channels:
+            self.node.get_logger().warning(
+                f"{self.plant_node} already waits for a recorder: recording alongside it"
+            )
+            self._settle()
+            return
+        self._set(",".join((*channels, self.CHANNEL)), self._joined)
+
+    def _joined(self, ok: bool, reason: str) -> None:
+        if ok:
+            self.joined = True
+            self.node.get_logger().info(
+                f"joined the lockstep of {self.plant_node}: it waits for every sample to be written"
+            )
+        else:
+            self.node.get_logger().warning(f"{self.plant_node} refused the recorder: {reason}")
+        self._settle()
+
+    def _set(self, required: str, then: Callable[[bool, str], None]) -> None:
+        future = self.client.set_parameters([Parameter("required_commands", value=required)])
+
+        def done(f: Future) -> None:
+            try:
+                result = f.result().results[0]
+                then(result.successful, result.reason)
+            except Exception as err:  # noqa: BLE001 - the plant went away
+                then(False, str(err))
+
+        future.add_done_callback(done)
+
+    def leave(self) -> Future | None:
+        """Take ``recorder`` out of the plant's ``required_commands``; a future, or None."""
+        self._leaving = True
+        if not self.joined:
+            return None
+        future = self.client.get_parameters(["required_commands"])
+
+        def got(f: Future) -> None:
+            try:
+                (value,) = (parameter_value_to_python(v) for v in f.result().values)
+            except Exception:  # noqa: BLE001 - the plant went away: nothing to leave
+                self.left.set_result(False)
+                return
+            kept = ",".join(c for c in parse_list(str(value)) if c != self.CHANNEL)
+            self._set(kept, lambda ok, reason: self.left.set_result(ok))
+
+        future.add_done_callback(got)
+        return self.left
+
+
 class RecorderNode(Node):
     """A node that records rig topics into one bag until it is stopped.
 
@@ -363,18 +505,35 @@ class RecorderNode(Node):
         )
         s: RecorderSettings = self.params.settings
         output = s.output or default_bag_name("rig")
-        self.recorder = BagRecorder(self, s)
+        self.recorder: BagRecorder | None = None
         self.writer = BagWriter(
             output, compression=s.compression, chunk_size_bytes=s.chunk_size_bytes
         )
-        self.recorder.start(self.writer)
+        self._closed = False
         self._progress_timer = None
         self._apply(s)
-        self.get_logger().info(f"recording {', '.join(self.recorder.wanted)} into {output}")
-        self._closed = False
+        self.membership: LockstepMembership | None = None
+        if s.join_lockstep and s.time_mode == "lockstep":
+            # joined first, subscribed then: the first sample received is the one the plant
+            # waits on, and every later one is paced, so the bag has no gap from its start
+            self.membership = LockstepMembership(self, s.plant_node, self._start)
+        else:
+            self._start()
+
+    def _start(self) -> None:
+        if self._closed or self.recorder is not None:
+            return
+        s = self.params.settings
+        self.recorder = BagRecorder(self, s)
+        if self.membership is not None and self.membership.joined:
+            self.recorder.on_sample_written = self.membership.acknowledge
+        self.recorder.start(self.writer)
+        self.get_logger().info(
+            f"recording {', '.join(self.recorder.wanted)} into {self.writer.path}"
+        )
 
     def _apply(self, settings: RecorderSettings) -> None:
-        if not hasattr(self, "recorder"):
+        if not hasattr(self, "writer"):
             return
         if self._progress_timer is not None:
             self.destroy_timer(self._progress_timer)
@@ -386,17 +545,33 @@ class RecorderNode(Node):
                 clock=Clock(clock_type=ClockType.STEADY_TIME),
             )
 
-    def _progress(self) -> None:
-        print(f"flexhinge-bag record: {self.recorder.status_line()}", file=sys.stderr, flush=True)
+    def _status_line(self) -> str:
+        if self.recorder is None:
+            return f"0 messages (joining the lockstep of {self.params.settings.plant_node})"
+        return self.recorder.status_line()
 
-    def close(self) -> None:
-        """Finish the bag (called on shutdown: Ctrl-C, SIGTERM)."""
+    def _progress(self) -> None:
+        print(f"flexhinge-bag record: {self._status_line()}", file=sys.stderr, flush=True)
+
+    def stop_requested(self) -> Future | None:
+        """SIGINT / SIGTERM: finish the bag at once, then leave the plant's lockstep."""
+        self._finish()
+        return self.membership.leave() if self.membership is not None else None
+
+    def _finish(self) -> None:
         if self._closed:
             return
         self._closed = True
-        line = self.recorder.status_line()
-        self.recorder.stop()
+        line = self._status_line()
+        if self.recorder is not None:
+            self.recorder.stop()
+        else:
+            self.writer.close()
         print(f"flexhinge-bag record: {self.writer.path}: {line}", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        """Finish the bag (called on shutdown: Ctrl-C, SIGTERM)."""
+        self._finish()
 
 
 def main(args: Sequence[str] | None = None) -> int:

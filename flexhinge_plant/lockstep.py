@@ -10,7 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-CHANNELS = ("torque", "force", "v1a", "v2a", "excitation")
+CHANNELS = ("torque", "force", "v1a", "v2a", "excitation", "recorder")
+#: channels of participants that join and leave the lockstep (identification, recorder): one
+#: that goes silent is dropped from ``required_commands``, not zeroed
+PARTICIPANTS = ("excitation", "recorder")
 
 
 @dataclass

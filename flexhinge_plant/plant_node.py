@@ -14,7 +14,9 @@ lockstep (default)
     (controllers answer a re-sent sample with the command they already computed), and a command
     channel that was heard once and then stays silent for ``command_timeout_s`` is declared lost
     (watchdog): its actuator is zeroed, a diagnostic names it, and the loop goes on without it.
-    A silent ``excitation`` (the identification's participant, e.g. killed) is dropped from
+    A silent participant that joined the lockstep (``excitation``: the identification;
+    ``recorder``: ``flexhinge-bag record``, which answers each sample it has written on
+    ``/rig/recorder_ack``, so a recording in another process loses nothing) is dropped from
     ``required_commands`` instead: the samples stop waiting for it and the diagnostic clears.
 realtime
     A thread paces the plant on the wall clock.  Each period it applies the latest command of
@@ -47,7 +49,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from flexhinge_plant import plant_params
-from flexhinge_plant.lockstep import GateEvent, LockstepGate
+from flexhinge_plant.lockstep import PARTICIPANTS, GateEvent, LockstepGate
 from flexhinge_plant.loop_timing import window_stats
 from flexhinge_plant.plant_model import load_model
 from flexhinge_plant.sampled_rig import SampledRig
@@ -158,6 +160,11 @@ class PlantNode(Node):
             topics.EXCITATION.qos(mode),
             raw=True,
         )
+        if self._lockstep:
+            ack = topics.RECORDER_ACK
+            self.create_subscription(
+                ack.message_type(), ack.name, self._on_recorder_ack, ack.qos(mode)
+            )
         self.create_service(Trigger, "~/reset_fault", self._reset_fault)
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -215,8 +222,15 @@ class PlantNode(Node):
 
         return on_command
 
+    def _on_recorder_ack(self, msg) -> None:
+        """A recorder has written sample ``msg.data`` (channel ``recorder``)."""
+        event = self.gate.record("recorder", msg.data, 0.0)
+        if event is not None:
+            self._gate_event(event)
+        self._maybe_advance()
+
     def _gate_event(self, event: GateEvent) -> None:
-        if event.lost and event.channel == "excitation":
+        if event.lost and event.channel in PARTICIPANTS:
             self._drop_participant(event)
             return
         if event.lost:
@@ -229,10 +243,10 @@ class PlantNode(Node):
         self._publish_status()
 
     def _drop_participant(self, event: GateEvent) -> None:
-        """The excitation's participant went silent (e.g. killed): the lockstep goes on without.
+        """A participant (identification, recorder) went silent, e.g. killed: go on without it.
 
-        ``excitation`` leaves ``required_commands`` (the parameter says so too), so the samples
-        no longer wait for it and the diagnostic is "running" again.
+        Its channel leaves ``required_commands`` (the parameter says so too), so the samples no
+        longer wait for it and the diagnostic is "running" again.
         """
         kept = ",".join(c for c in self.settings.required_commands if c != event.channel)
         result = self.set_parameters([Parameter("required_commands", value=kept)])[0]

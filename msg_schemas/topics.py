@@ -173,6 +173,13 @@ DIAGNOSTICS = Topic(
     "faults (plant trip, watchdog) and node health",
 )
 
+#: A recorder in another process that joins the lockstep (``flexhinge-bag record``) answers every
+#: sensor sample it has written with its step here; the plant waits for it as for a command
+#: (channel ``recorder``), so the recording cannot fall behind.  Not a rig topic: not recorded.
+RECORDER_ACK = Topic(
+    "/rig/recorder_ack", "std_msgs/msg/UInt64", "loop", "step of the last sample a recorder wrote"
+)
+
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK_TOPIC,
     SENSORS,
