@@ -49,6 +49,18 @@ Ranges, and why:
 ``transition_s``
     Crossfade time of a bumpless change, s, in [0, 1]; default 0.02 s (40
     samples at 2 kHz).  0 switches hard.
+``schedule``
+    Path of a deflection schedule (a table of ``omega_par(theta)`` and
+    ``gm(theta)``, see :mod:`flexhinge_control.schedule`); ``""`` (default)
+    = not scheduled.  With a schedule, ``omega_par_hz`` and ``gm`` follow the
+    measured stage angle (normalised parameterisation only).
+``schedule_rate_per_s``
+    Largest relative rate of change of the scheduled ``omega_par_hz`` and
+    ``gm``, 1/s, in (0, 100]; default 2 (the full stroke, 56 -> 30 Hz, in
+    0.3 s: faster than the nominal stage moves).
+``schedule_period_s``
+    Time between two scheduled updates, s, in [0.0005, 1]; default 0.02 s
+    (one crossfade: at most two laws run at once).
 """
 
 from __future__ import annotations
@@ -184,6 +196,32 @@ _SPECS: tuple[ParamSpec, ...] = (
         low=0.0,
         high=1.0,
     ),
+    ParamSpec(
+        "schedule",
+        str,
+        "",
+        "",
+        "deflection schedule file (omega_par_hz and gm follow the measured angle); '' = none",
+    ),
+    ParamSpec(
+        "schedule_rate_per_s",
+        float,
+        2.0,
+        "1/s",
+        "largest relative rate of change of the scheduled omega_par_hz and gm",
+        low=0.0,
+        high=100.0,
+        low_open=True,
+    ),
+    ParamSpec(
+        "schedule_period_s",
+        float,
+        0.02,
+        "s",
+        "time between two scheduled parameter updates",
+        low=0.0005,
+        high=1.0,
+    ),
 )
 
 DAMPER_SPECS: dict[str, ParamSpec] = spec_table(_SPECS)
@@ -213,6 +251,9 @@ class DamperSettings:
     output_min_v: float
     output_max_v: float
     transition_s: float
+    schedule: str
+    schedule_rate_per_s: float
+    schedule_period_s: float
     sample_rate_hz: float
 
     @property

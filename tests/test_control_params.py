@@ -117,6 +117,9 @@ def test_damper_declaration_is_complete() -> None:
         "output_min_v",
         "output_max_v",
         "transition_s",
+        "schedule",
+        "schedule_rate_per_s",
+        "schedule_period_s",
     }
     assert set(DAMPER_SPECS) == expected
     for spec in DAMPER_SPECS.values():
