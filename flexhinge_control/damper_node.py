@@ -3,7 +3,9 @@
 One node per leafspring, each with its own parameters, so the two leafsprings can be damped
 differently.  Parameters (law, gain, damping, frequency, ...) are declared once in
 `flexhinge_control.damper_params`; changes are validated as a whole and applied bumplessly
-between two samples.  Start with ``flexhinge-damper-a`` / ``flexhinge-damper-b`` here, or
+between two samples.  With ``schedule:=table.json`` the damper follows the measured stage angle
+(``omega_par_hz`` and ``gm`` from the table, see `flexhinge_control.schedule`).  Start with
+``flexhinge-damper-a`` / ``flexhinge-damper-b`` here, or
 ``ros2 run flexhinge_control damper_a`` on a ROS install.
 """
 
@@ -19,6 +21,7 @@ from rclpy.context import Context
 from flexhinge_control import damper_params
 from flexhinge_control.damper import Damper
 from flexhinge_control.loop_node import LoopControllerNode
+from flexhinge_control.schedule import ScheduledDamper, ScheduledSettings, validate_scheduled
 from flexhinge_runtime.node_runtime import spin_nodes
 from msg_schemas import topics
 
@@ -45,8 +48,9 @@ class DamperNode(LoopControllerNode):
             raise ValueError(f"leafspring must be one of {sorted(LEAFSPRINGS)}, got {leafspring!r}")
         self.leafspring = leafspring
         self._sensor_index, command_topic, state_topic = LEAFSPRINGS[leafspring]
-        self.damper: Damper | None = None
+        self.scheduled: ScheduledDamper | None = None
         self.generation = 0
+        self._last_theta_rad = 0.0
         super().__init__(
             f"damper_{leafspring}",
             command_topic,
@@ -58,30 +62,37 @@ class DamperNode(LoopControllerNode):
         )
         self._last_sensor_v = 0.0
 
-    def validate_settings(self, values: dict[str, Any], sample_rate_hz: float):
-        """Validate a complete damper parameter set (see `damper_params.validate`)."""
-        return damper_params.validate(values, sample_rate_hz)
+    @property
+    def damper(self) -> Damper | None:
+        """The running damper core."""
+        return None if self.scheduled is None else self.scheduled.damper
 
-    def apply_settings(self, settings: damper_params.DamperSettings) -> None:
+    def validate_settings(self, values: dict[str, Any], sample_rate_hz: float):
+        """Validate a complete damper parameter set, its schedule at the last measured angle
+        included (see `flexhinge_control.schedule.validate_scheduled`)."""
+        return validate_scheduled(values, sample_rate_hz, self._last_theta_rad)
+
+    def apply_settings(self, settings: ScheduledSettings) -> None:
         """Switch to new settings bumplessly."""
-        if self.damper is None:
-            self.damper = Damper(settings)
+        if self.scheduled is None:
+            self.scheduled = ScheduledDamper(settings)
         else:
-            self.damper.configure(settings)
+            self.scheduled.configure(settings)
         self.generation += 1
 
     def compute(self, signals) -> float:
         """Actuator voltage for this sample."""
         self._last_sensor_v = signals[self._sensor_index]
-        return self.damper.step(self._last_sensor_v)
+        self._last_theta_rad = signals[0]
+        return self.scheduled.step(self._last_sensor_v, self._last_theta_rad)
 
     def on_fault(self) -> None:
         """Plant fault: forget the filter state, so that it restarts from rest."""
-        self.damper.reset()
+        self.scheduled.reset()
 
     def publish_state(self, step: int, sec: int, nanosec: int) -> None:
         """Publish law, parameters and last in/out voltages on the damper's state topic."""
-        s = self.damper.settings
+        s = self.scheduled.settings
         msg = DamperState(
             step=step,
             leafspring=self.leafspring,
