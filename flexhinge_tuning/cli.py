@@ -5,6 +5,7 @@ Examples::
     flexhinge-tune                                  # 'model' calibration, both laws -> out/tuning
     flexhinge-tune --model rig --law ppf --grid 15 --out out/tuning_rig
     flexhinge-tune --frd measured_frf.npz --law ppf # tune on saved FRF data, no model
+    flexhinge-tune --per-leafspring                 # dampers A and B tuned independently
 
 The FRF file is what :func:`flexhinge_tuning.frf.save_frf_set` writes.
 """
@@ -58,6 +59,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--gm", type=float, default=None, help="gain margin to use (required for RFC on FRF data)"
     )
+    ap.add_argument(
+        "--per-leafspring",
+        action="store_true",
+        help="search dampers A and B independently (six parameters, 1/Ms >= --ms-min on loop "
+        "A, loop B and the 2x2 loop); writes per_leafspring.json into --out",
+    )
+    ap.add_argument(
+        "--gm-b", type=float, default=None, help="leafspring-B gain margin (--per-leafspring)"
+    )
     ap.add_argument("--out", default="out/tuning", help="report folder (default out/tuning)")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--no-crosscheck", action="store_true")
@@ -77,6 +87,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             source = FrdSource(data, name="frd", gm=args.gm)
         else:
             source = ModelSource(args.model, gm=args.gm)
+        if args.per_leafspring:
+            from flexhinge_tuning.per_leafspring import run_per_leafspring
+
+            run_per_leafspring(
+                source, args.law, args.deflections, grid, args.ms_min, args.out, args.gm_b
+            )
+            return 0
         results = []
         for law in args.law:
             progress = None if args.quiet else text_progress()
