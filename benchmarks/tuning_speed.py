@@ -42,6 +42,7 @@ from flexhinge_tuning.closed_loop import (  # noqa: E402
     ms_frequency_grid,
 )
 from flexhinge_tuning.crosscheck import law_tf, python_control_closed_loop  # noqa: E402
+from flexhinge_tuning.per_leafspring import tune_per_leafspring  # noqa: E402
 from flexhinge_tuning.tuning import Grid, ModelSource, tune  # noqa: E402
 
 SIGN = {"ppf": 1.0, "rfc": -1.0}
@@ -148,6 +149,15 @@ def main(argv: list[str] | None = None) -> int:
     for r in results:
         opt = ", ".join(f"{v:.3f}" for v in r.optimum)
         print(f"{r.law.upper()} optimum ({opt}) in {r.elapsed_s:.2f} s")
+    # the six-parameter (per-leafspring) search, both laws, three deflections
+    t0 = time.perf_counter()
+    six = [tune_per_leafspring(src, law, (2.8, 5.7, 8.5)) for law in ("ppf", "rfc")]
+    six_s = time.perf_counter() - t0
+    for r in six:
+        print(
+            f"{r.law.upper()} per leafspring: {r.n_evaluations} points in {r.elapsed_s:.2f} s "
+            f"(goal: both laws < 60 s)"
+        )
     print(
         f"python-control: {rate_pc:.1f} evaluations/s (feedback + norm [+ Lyapunov] + "
         f"stability_margins on FRD); batch on the same points {rate_batch_same:.0f}/s; "
@@ -165,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         "speedup_same_points": f"{rate_batch_same / rate_pc:.0f}",
         "speedup_vs_python_control_poly": f"{rate_grid / rate_poly:.0f}",
         "default_tuning_s": f"{default_s:.2f}",
+        "six_parameter_points": str(sum(r.n_evaluations for r in six)),
+        "six_parameter_tuning_s": f"{six_s:.2f}",
         "grid_points": str(n_grid),
         "h2_max_rel_diff": f"{h2_diff:.1e}",
         "inv_ms_max_abs_diff": f"{ms_diff:.1e}",
