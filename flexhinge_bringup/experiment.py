@@ -300,6 +300,7 @@ def run_experiment(
     n_periods: int = 4,
     settle_s: float = 2.0,
     grid: int = 15,
+    beyond: bool = True,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Run the whole experiment and write the report into ``out``; return the report content."""
@@ -429,6 +430,23 @@ def run_experiment(
                     session.set(damper, law="off")
                 if session.plant.fault:
                     log(f"  reset: {session.reset_fault()}")
+        computed = None
+        if beyond:  # flexhinge_bringup.beyond: per-leafspring and scheduled PPF on the rig
+            from flexhinge_bringup.beyond import BeyondContext, run_beyond
+
+            ctx = BeyondContext(
+                session,
+                identify,
+                lambda record: frf_at_each_deflection(record, fs),
+                open_f,
+                open_v,
+                props,
+                bags,
+                out,
+                dict(period_s=period_s, n_periods=n_periods, settle_s=settle_s, log=log),
+                log,
+            )
+            computed = run_beyond(ctx, results["ppf"].optimum)
         session.set("nominal_holder", deflection_deg=0.0)
     finally:
         session.close()
@@ -462,12 +480,22 @@ def run_experiment(
         "| deg | omega_par [Hz] | gm (PPF) | PPF | RFC |",
         "| --- | --- | --- | --- | --- |",
     ]
+    if computed is not None:
+        from flexhinge_bringup.beyond import render_beyond
+
+        identical = {m.deflection_deg: m.closed_loop for m in measured if m.law == "ppf"}
+        content["beyond_thesis"], section = render_beyond(
+            out, computed, {d: f for d, f in identical.items() if f is not None}
+        )
+        path.write_text(json.dumps(content, indent=2, default=_json_default))
     for deg, (f_par, gm) in props.items():
         flags = [
             "stable" if stability[law][deg] else "**UNSTABLE** (plant tripped)"
             for law in ("ppf", "rfc")
         ]
         lines.append(f"| {deg:g} | {f_par:.2f} | {gm:.2f} | {flags[0]} | {flags[1]} |")
+    if computed is not None:
+        lines += section
     with open(out / "report.md", "a") as md:
         md.write("\n".join(lines) + "\n")
     log(f"done in {summary['elapsed_s']:.0f} s: {out / 'report.md'} and {out / 'report.json'}")
@@ -492,6 +520,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--periods", type=int, default=4, help="chirp periods (first dropped)")
     parser.add_argument("--settle", type=float, default=2.0, help="settling time, s of rig time")
     parser.add_argument("--grid", type=int, default=15, help="tuning grid points per axis")
+    parser.add_argument(
+        "--no-beyond",
+        action="store_true",
+        help="skip 'Beyond the thesis' (per-leafspring and scheduled PPF on the rig)",
+    )
     args = parser.parse_args(argv)
     run_experiment(
         args.out,
@@ -499,6 +532,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         n_periods=args.periods,
         settle_s=args.settle,
         grid=args.grid,
+        beyond=not args.no_beyond,
         log=lambda text: print(text, flush=True),
     )
     return 0

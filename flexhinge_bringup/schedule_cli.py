@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -90,6 +91,53 @@ def table_from_model(
     )
 
 
+def table_from_frfs(
+    f_frfs: Mapping[float, Any],
+    v_frfs: Mapping[float, Any],
+    *,
+    leafspring: str = "a",
+    source: str = "FRF data",
+) -> ScheduleTable:
+    """A schedule from measured FRFs: F chirps and chirps on the leafspring's actuator.
+
+    Parameters
+    ----------
+    f_frfs, v_frfs : mapping of float to FrfEstimate
+        Per deflection, the estimate of the F chirp and of the V1a (A) / V2a (B) chirp.
+    leafspring : {'a', 'b'}
+        Whose loop.
+    source : str
+        Recorded in the table.
+
+    Returns
+    -------
+    ScheduleTable
+        ``omega_par`` (the F -> z1 peak) and the PPF ``gm`` (from V1a -> V1b or V2a -> V2b) at
+        each deflection both hold.
+    """
+    from flexhinge_tuning.errors import TuningInputError
+    from flexhinge_tuning.plant_props import frd_gain_margin, omega_par_from_response
+
+    _, _, sensor, actuator = LOOP_CHANNELS[leafspring]
+    degs = sorted(set(f_frfs) & set(v_frfs), key=abs)
+    if not degs:
+        raise TuningInputError("the F and the actuator chirps share no deflection")
+    w, g = [], []
+    for d in degs:
+        f_frf, v_frf = f_frfs[d], v_frfs[d]
+        w.append(omega_par_from_response(f_frf.freq_hz, f_frf.response("z1", "F")))
+        g.append(
+            frd_gain_margin(v_frf.freq_hz, v_frf.response(sensor, actuator), "ppf", w[-1]).value
+        )
+    return ScheduleTable(
+        tuple(abs(d) for d in degs),
+        tuple(w),
+        {"ppf": tuple(g)},
+        leafspring=leafspring,
+        source=source,
+    )
+
+
 def table_from_bags(bags: Sequence[str | Path], *, leafspring: str = "a") -> ScheduleTable:
     """A schedule from identification bags (F and V1a / V2a chirps, any order).
 
@@ -108,10 +156,9 @@ def table_from_bags(bags: Sequence[str | Path], *, leafspring: str = "a") -> Sch
     """
     from flexhinge_bringup.experiment import frf_at_each_deflection, read_ident_bag
     from flexhinge_tuning.errors import TuningInputError
-    from flexhinge_tuning.plant_props import frd_gain_margin, omega_par_from_response
 
-    _, _, sensor, actuator = LOOP_CHANNELS[leafspring]
-    by_input: dict[str, dict[float, object]] = {}
+    actuator = LOOP_CHANNELS[leafspring][3]
+    by_input: dict[str, dict[float, Any]] = {}
     for bag in bags:
         record = read_ident_bag(bag)
         fs = float(record.definitions[0]["sample_rate_hz"]) if record.definitions else 2000.0
@@ -123,20 +170,9 @@ def table_from_bags(bags: Sequence[str | Path], *, leafspring: str = "a") -> Sch
                 f"the bags hold no chirp on {needed} (they hold: {', '.join(sorted(by_input))}); "
                 f"a schedule of leafspring {leafspring.upper()} needs F and {actuator}"
             )
-    degs = sorted(set(by_input["F"]) & set(by_input[actuator]))
-    if not degs:
-        raise TuningInputError("the F and the actuator chirps share no deflection")
-    w, g = [], []
-    for d in degs:
-        f_frf, v_frf = by_input["F"][d], by_input[actuator][d]
-        w.append(omega_par_from_response(f_frf.freq_hz, f_frf.response("z1", "F")))
-        g.append(
-            frd_gain_margin(v_frf.freq_hz, v_frf.response(sensor, actuator), "ppf", w[-1]).value
-        )
-    return ScheduleTable(
-        tuple(abs(d) for d in degs),
-        tuple(w),
-        {"ppf": tuple(g)},
+    return table_from_frfs(
+        by_input["F"],
+        by_input[actuator],
         leafspring=leafspring,
         source="bags:" + ",".join(str(b) for b in bags),
     )

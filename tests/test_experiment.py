@@ -12,7 +12,7 @@ from flexhinge_bringup.experiment import run_experiment
 RIG_PARASITIC_HZ = {"0": 56.4, "2.8": 45.6, "5.7": 36.7, "8.5": 30.1}
 
 
-@pytest.mark.timeout(900)
+@pytest.mark.timeout(1800)
 def test_experiment_identifies_tunes_applies_and_reports(tmp_path):
     run_experiment(tmp_path, period_s=1.0, n_periods=3, settle_s=1.5, grid=9, log=print)
     report = json.loads((tmp_path / "report.json").read_text())
@@ -37,6 +37,27 @@ def test_experiment_identifies_tunes_applies_and_reports(tmp_path):
     assert table_5.count("| PPF |") == 4
     assert (tmp_path / "bags" / "open_loop_F" / "metadata.yaml").is_file()
     assert any(p.suffix == ".png" for p in tmp_path.iterdir())
+    _check_beyond_the_thesis(report, md, tmp_path)
+
+
+def _check_beyond_the_thesis(report: dict, md: str, folder) -> None:
+    """Per-leafspring and scheduled PPF measured on the emulated rig, in JSON and Markdown."""
+    beyond = report["beyond_thesis"]
+    for name in ("ppf_per_leafspring", "ppf_scheduled"):
+        rows = beyond[name]["deflections"]
+        assert [r["deflection_deg"] for r in rows] == [0.0, 2.8, 5.7, 8.5]
+        assert all(r["stable"] for r in rows), name
+        reductions = {r["deflection_deg"]: r["measured_peak_reduction_db"] for r in rows}
+        assert reductions[0.0] > 3.0 and all(reductions[d] > 10.0 for d in (2.8, 5.7, 8.5))
+        for r in rows:  # the scheduled dampers reach what per-deflection settings reach
+            assert r["measured_peak_reduction_db"] > r["identical_ppf_db"] - 1.5, (name, r)
+    a, b = (beyond["ppf_per_leafspring"]["parameters"][x] for x in "ab")
+    assert a != b and 0.3 <= a["gain_ratio"] < 1 and 0.3 <= b["gain_ratio"] < 1
+    section = md.split("## Beyond the thesis", 1)[1]
+    assert section.count("\n| ") >= 5 and "UNSTABLE" not in section.split("![")[0]
+    for png in ("beyond_F_z1.png", "beyond_scheduled_run.png"):
+        assert (folder / png).stat().st_size > 10_000
+    assert json.loads((folder / "schedule_a.json").read_text())["source"] == "bags:open_loop"
 
 
 def test_frfs_from_the_example_bag_and_clear_errors_for_bags_that_lack_topics(tmp_path):
