@@ -3,7 +3,11 @@
 1. Bring up the rig graph composed in this process, in lockstep, on the ``rig`` calibration
    (the emulated hardware; the stage holders are designed on it too).
 2. Identify in partially open loop (holders on, dampers off) at 0 / 2.8 / 5.7 / 8.5 deg: a
-   periodic chirp on F (the thesis' 100 mA on the voice coil) and one on V1a; one bag each.
+   periodic chirp on F (the thesis' 100 mA on the voice coil), one on V1a and one on M; one bag
+   each.  The identification runs in measured mode (`MEASURED`): it drops periods until the
+   response has settled, keeps four, and raises the amplitude until the coherence of its claimed
+   channel (F -> z1, V1a -> V1b, M -> theta) is at least 0.95 over 10-200 Hz, or says in the
+   bag's excitation definition that it was not.
 3. From the bags: FRFs with coherence (H1 over the chirp periods), omega_par (the F -> z1 peak)
    and gm (the PPF gain margin of the leafspring-A loop, 1/G_V1a->V1b(0) extrapolated from the
    data) per deflection.
@@ -13,7 +17,8 @@
    lies far above any identification band, so it is taken from the model.  A loop that trips the
    plant is reported unstable (as RFC was on the thesis' hardware); the fault is reset before the
    next run.
-6. Write the report (Tables 1, 2, 5 as Markdown and JSON, figures as PNG) into the output folder.
+6. Write the report (Tables 1, 2, 5 as Markdown and JSON, figures as PNG, the thesis' figures
+   11 and 13 from the bags with the coherence per deflection) into the output folder.
 """
 
 from __future__ import annotations
@@ -36,6 +41,26 @@ TUNE_DEFLECTIONS_DEG = (2.8, 5.7, 8.5)
 #: ident input name -> column of the applied-actuator row (torque, force, v1a, v2a)
 _APPLIED_COLUMN = {"M": 0, "F": 1, "V1a": 2, "V2a": 3}
 _OUTPUTS = ("theta", "z1", "z2", "V1b", "V2b")
+#: Measured-mode identification parameters of the experiment (`flexhinge_ident.params`): the
+#: coherence target over the claimed 10-200 Hz band, swept 10 % beyond it.
+MEASURED = {
+    "coherence_target": 0.95,
+    "sweep_margin": 0.1,
+    "kept_periods": 4,
+    "max_transient_s": 20.0,
+}
+#: How far each input's amplitude may be raised (the piezo sensors' ADC range bounds V1a).
+MAX_AMPLITUDE_FACTOR = {"F": 4.0, "M": 4.0, "V1a": 1.0}
+#: The thesis' figures drawn from the open-loop bags: file, input, output, caption.
+#: (the report draws figure 12, F -> z1, as measured_F_z1.png)
+THESIS_FIGURES = {
+    ("M", "theta"): ("figure11_M_theta.png", "measured M -> theta, dampers off (thesis figure 11)"),
+    ("F", "z1"): (None, "measured F -> z1, dampers off (thesis figure 12)"),
+    ("V1a", "V1b"): (
+        "figure13_V1a_V1b.png",
+        "measured V1a -> V1b, dampers off (thesis figure 13)",
+    ),
+}
 
 
 @dataclass
@@ -259,8 +284,12 @@ def identify(
     n_periods: int,
     settle_s: float,
     log: Callable[[str], None],
+    measured: dict[str, Any] | None = None,
 ) -> IdentRecord:
-    """One identification run with the identification node, in the running graph."""
+    """One identification run with the identification node, in the running graph.
+
+    ``measured`` holds more identification parameters (e.g. ``MEASURED``: the measured mode).
+    """
     from rclpy.parameter import Parameter
 
     from flexhinge_ident.ident_node import IdentNode
@@ -276,6 +305,7 @@ def identify(
         Parameter("output", value=str(bag)),
         Parameter("exit_when_done", value=False),
         Parameter("progress_period_s", value=5.0),
+        *(Parameter(k, value=v) for k, v in (measured or {}).items()),
     ]
     ident = IdentNode(session.context, node_name=name, parameter_overrides=overrides)
     session.add(ident)
@@ -301,8 +331,12 @@ def run_experiment(
     settle_s: float = 2.0,
     grid: int = 15,
     log: Callable[[str], None] = print,
+    coherence: float = MEASURED["coherence_target"],
 ) -> dict[str, Any]:
-    """Run the whole experiment and write the report into ``out``; return the report content."""
+    """Run the whole experiment and write the report into ``out``; return the report content.
+
+    ``coherence`` is the measured mode's target (0: fixed ``n_periods``, one dropped).
+    """
     from flexhinge_plant.plant_model import load_model
     from flexhinge_tuning import tune
     from flexhinge_tuning.gain_margin import loop_gain_margin
@@ -337,13 +371,27 @@ def run_experiment(
             settle_s=settle_s,
             log=log,
         )
-        open_f = frf_at_each_deflection(
-            identify(session, "ident_open_f", bags / "open_loop_F", input_name="F", **common), fs
-        )
-        open_v = frf_at_each_deflection(
-            identify(session, "ident_open_v1a", bags / "open_loop_V1a", input_name="V1a", **common),
-            fs,
-        )
+        measured_mode = {**MEASURED, "coherence_target": coherence} if coherence else None
+        open_loop: dict[str, dict[float, Any]] = {}
+        for name in ("F", "V1a", "M"):
+            extra = (
+                {**measured_mode, "max_amplitude_factor": MAX_AMPLITUDE_FACTOR[name]}
+                if measured_mode
+                else None
+            )
+            record = identify(
+                session,
+                f"ident_open_{name.lower()}",
+                bags / f"open_loop_{name}",
+                input_name=name,
+                measured=extra,
+                **common,
+            )
+            open_loop[name] = frf_at_each_deflection(record, fs)
+        open_f, open_v = open_loop["F"], open_loop["V1a"]
+        # closed loop: the amplitude as tuned for, a shorter transient budget (a loop that trips
+        # the plant gives no coherence however long it is excited)
+        closed_mode = {**measured_mode, "max_transient_s": 8.0} if measured_mode else None
         props = {}
         for deg in DEFLECTIONS_DEG:
             f = open_f[deg].freq_hz
@@ -407,6 +455,7 @@ def run_experiment(
                     n_periods=n_periods,
                     settle_s=settle_s,
                     log=log,
+                    measured=closed_mode,
                 )
                 stable = not record.faults and not session.plant.fault
                 stability[law][deg] = stable
@@ -449,6 +498,8 @@ def run_experiment(
     }
     path = out / "report.json"
     content = json.loads(path.read_text())
+    figures = _thesis_figures(out, open_loop, coherence)
+    summary["open_loop_coherence_10_200_hz"] = figures["coherence"]
     content["experiment"] = summary
     path.write_text(json.dumps(content, indent=2, default=_json_default))
     lines = [
@@ -468,10 +519,37 @@ def run_experiment(
             for law in ("ppf", "rfc")
         ]
         lines.append(f"| {deg:g} | {f_par:.2f} | {gm:.2f} | {flags[0]} | {flags[1]} |")
+    lines += figures["markdown"]
     with open(out / "report.md", "a") as md:
         md.write("\n".join(lines) + "\n")
     log(f"done in {summary['elapsed_s']:.0f} s: {out / 'report.md'} and {out / 'report.json'}")
     return content
+
+
+def _thesis_figures(
+    out: Path, open_loop: dict[str, dict[float, Any]], coherence: float
+) -> dict[str, Any]:
+    """The thesis' figures 11 and 13 from the open-loop bags, and the claimed channels'
+    coherence over 10-200 Hz per deflection (JSON numbers and Markdown lines)."""
+    from flexhinge_tuning.frf_figures import coherence_summary, frf_curves, plot_frf_curves
+
+    numbers: dict[str, Any] = {}
+    md = ["", "### Open-loop FRFs from the bags: coherence over 10-200 Hz", ""]
+    md += ["| channel | deg | min coherence | at [Hz] | mean |", "| --- | --- | --- | --- | --- |"]
+    pictures = []
+    for (input_, output), (fname, caption) in THESIS_FIGURES.items():
+        curves = frf_curves(open_loop[input_], output, input_)
+        summary = coherence_summary(curves, (10.0, 200.0))
+        numbers[f"{input_}->{output}"] = summary
+        for deg, row in summary.items():
+            md.append(
+                f"| {input_} -> {output} | {deg} | {row['min']:.3f} | {row['min_at_hz']:.0f} | "
+                f"{row['mean']:.3f} |"
+            )
+        if fname is not None:
+            plot_frf_curves(out / fname, curves, output, input_, caption, coherence or None)
+            pictures.append(f"- ![{fname}]({fname}) {caption}")
+    return {"coherence": numbers, "markdown": [*md, "", *pictures]}
 
 
 def _json_default(value: Any) -> Any:
@@ -492,6 +570,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--periods", type=int, default=4, help="chirp periods (first dropped)")
     parser.add_argument("--settle", type=float, default=2.0, help="settling time, s of rig time")
     parser.add_argument("--grid", type=int, default=15, help="tuning grid points per axis")
+    parser.add_argument(
+        "--coherence",
+        type=float,
+        default=MEASURED["coherence_target"],
+        help="identification coherence target over 10-200 Hz (0 = fixed --periods, one dropped)",
+    )
     args = parser.parse_args(argv)
     run_experiment(
         args.out,
@@ -500,6 +584,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         settle_s=args.settle,
         grid=args.grid,
         log=lambda text: print(text, flush=True),
+        coherence=args.coherence,
     )
     return 0
 

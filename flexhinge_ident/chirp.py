@@ -12,6 +12,12 @@ So that the periodic signal is also *continuous* (no step at a period boundary),
 end of a period is a whole number of cycles: ``f1`` is raised by less than one cycle per period
 (`ChirpSpec.f1_effective_hz`).  Each period starts and ends at zero.
 
+A ``sweep_margin`` m sweeps beyond the claimed band ``[f0_hz, f1_hz]``: from ``f0_hz / (1 + m)``
+to ``f1_hz (1 + m)``.  A log chirp's response near its end frequency has not built up when the
+sweep turns back (the lightly damped modes lag the sweep), so the bins at the top of the band were
+the ones that missed the coherence target on this rig; with ``m = 0.1`` the claimed band lies
+well inside the sweep.  The claimed band is what the definition's ``band_hz`` says.
+
 Amplitude is in the physical unit of the input (N m for M, N for F, V for V1a / V2a).  The thesis
 excited the shaker with a 100 mA chirp on its AVM30-15 voice coil; `coil_force_n` turns a coil
 current into force through the force constant.  The thesis only quotes the coil's 4.63 N
@@ -127,7 +133,7 @@ class ChirpSpec:
     sweep : {"log", "linear"}
         Logarithmic (exponential) or linear frequency sweep.
     f0_hz, f1_hz : float
-        Start and (requested) end frequency of each period.
+        The claimed band: start and (requested) end frequency of each period without margin.
     period_s : float
         Length of one sweep period (rounded to whole samples).
     n_periods : int
@@ -136,6 +142,9 @@ class ChirpSpec:
         Leading periods that are the plant's transient (not for estimation).
     sample_rate_hz : float
         Sample rate of the rig.
+    sweep_margin : float
+        Relative margin swept beyond the claimed band on either side (0 = sweep exactly
+        ``[f0_hz, f1_hz]``).
     """
 
     amplitude: float
@@ -147,6 +156,7 @@ class ChirpSpec:
     n_periods: int = 4
     drop_periods: int = 1
     sample_rate_hz: float = 2000.0
+    sweep_margin: float = 0.0
 
     def __post_init__(self) -> None:
         """Validate (raise `ChirpError` naming the field)."""
@@ -154,7 +164,7 @@ class ChirpSpec:
             raise ChirpError(f"input must be one of {', '.join(INPUTS)}, got {self.input!r}")
         if self.sweep not in SWEEPS:
             raise ChirpError(f"sweep must be one of {', '.join(SWEEPS)}, got {self.sweep!r}")
-        for name in ("amplitude", "f0_hz", "f1_hz", "period_s", "sample_rate_hz"):
+        for name in ("amplitude", "f0_hz", "f1_hz", "period_s", "sample_rate_hz", "sweep_margin"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ChirpError(f"{name} must be a number, got {value!r}")
@@ -162,6 +172,8 @@ class ChirpSpec:
                 raise ChirpError(f"{name} must be finite, got {value!r}")
         if self.amplitude < 0:
             raise ChirpError(f"amplitude must be >= 0, got {self.amplitude:g}")
+        if not 0 <= self.sweep_margin <= 1:
+            raise ChirpError(f"sweep_margin must be in [0, 1], got {self.sweep_margin:g}")
         if self.sample_rate_hz <= 0:
             raise ChirpError(f"sample_rate_hz must be > 0, got {self.sample_rate_hz:g}")
         if not 0 < self.f0_hz < self.f1_hz:
@@ -176,10 +188,11 @@ class ChirpSpec:
                 f"f1_hz={self.f1_hz:g} (effective {self.f1_effective_hz:.4g}) must be below "
                 f"the Nyquist frequency {nyquist:g} Hz"
             )
-        if self.f0_hz * self.period_s < 1.0:
+        if self.sweep_f0_hz * self.period_s < 1.0:
             raise ChirpError(
-                f"period_s={self.period_s:g} is too short for f0_hz={self.f0_hz:g}: one period "
-                "must hold at least one cycle of the lowest frequency"
+                f"period_s={self.period_s:g} is too short for f0_hz={self.f0_hz:g} (swept from "
+                f"{self.sweep_f0_hz:.4g} Hz): one period must hold at least one cycle of the "
+                "lowest frequency"
             )
         for name in ("n_periods", "drop_periods"):
             value = getattr(self, name)
@@ -214,14 +227,30 @@ class ChirpSpec:
         return self.total_samples / self.sample_rate_hz
 
     @property
+    def sweep_f0_hz(self) -> float:
+        """Start frequency actually swept: ``f0_hz / (1 + sweep_margin)``."""
+        return self.f0_hz / (1.0 + self.sweep_margin)
+
+    @property
+    def band_hz(self) -> tuple[float, float]:
+        """The claimed band: ``(f0_hz, f1_hz)`` without margin, or the swept one without it."""
+        if self.sweep_margin > 0:
+            return (self.f0_hz, self.f1_hz)
+        return (self.f0_hz, self.f1_effective_hz)
+
+    @property
     def cycles_per_period(self) -> int:
         """Whole cycles in one period (the requested sweep rounded up)."""
-        return math.ceil(_cycles(self.sweep, self.f0_hz, self.f1_hz, self.period_exact_s) - 1e-9)
+        f1 = self.f1_hz * (1.0 + self.sweep_margin)
+        return math.ceil(_cycles(self.sweep, self.sweep_f0_hz, f1, self.period_exact_s) - 1e-9)
 
     @property
     def f1_effective_hz(self) -> float:
-        """End frequency actually swept: ``f1_hz`` raised to a whole number of cycles."""
-        return _f1_for_cycles(self.sweep, self.f0_hz, self.cycles_per_period, self.period_exact_s)
+        """End frequency actually swept: ``f1_hz (1 + sweep_margin)`` raised to a whole number
+        of cycles."""
+        return _f1_for_cycles(
+            self.sweep, self.sweep_f0_hz, self.cycles_per_period, self.period_exact_s
+        )
 
     @property
     def unit(self) -> str:
@@ -231,7 +260,7 @@ class ChirpSpec:
     # -- the signal --------------------------------------------------------------------------
 
     def _phase_cycles(self, t_s: np.ndarray) -> np.ndarray:
-        f0, f1, period = self.f0_hz, self.f1_effective_hz, self.period_exact_s
+        f0, f1, period = self.sweep_f0_hz, self.f1_effective_hz, self.period_exact_s
         if self.sweep == "linear":
             return f0 * t_s + (f1 - f0) * t_s**2 / (2.0 * period)
         ratio = math.log(f1 / f0)
@@ -259,7 +288,7 @@ class ChirpSpec:
     def instantaneous_frequency_hz(self, index: int) -> float:
         """Sweep frequency at sample ``index`` (within its period)."""
         t = (index % self.period_samples) / self.sample_rate_hz
-        f0, f1, period = self.f0_hz, self.f1_effective_hz, self.period_exact_s
+        f0, f1, period = self.sweep_f0_hz, self.f1_effective_hz, self.period_exact_s
         if self.sweep == "linear":
             return f0 + (f1 - f0) * t / period
         return f0 * (f1 / f0) ** (t / period)
@@ -280,14 +309,17 @@ class ChirpSpec:
         -------
         dict
             ``format``, the fields of the spec, and the derived ``period_samples``,
-            ``total_samples``, ``f1_effective_hz``, ``cycles_per_period``, ``amplitude_unit``,
-            ``excitation_field``, plus ``start_step`` and ``extra``.
+            ``total_samples``, ``f1_effective_hz``, ``sweep_f0_hz``, ``band_hz`` (the claimed
+            band), ``cycles_per_period``, ``amplitude_unit``, ``excitation_field``, plus
+            ``start_step`` and ``extra``.
         """
         out: dict[str, Any] = {"format": DEFINITION_FORMAT, **asdict(self)}
         out.update(
             period_samples=self.period_samples,
             total_samples=self.total_samples,
             f1_effective_hz=self.f1_effective_hz,
+            sweep_f0_hz=self.sweep_f0_hz,
+            band_hz=list(self.band_hz),
             cycles_per_period=self.cycles_per_period,
             amplitude_unit=self.unit,
             excitation_field=EXCITATION_FIELDS[self.input],
@@ -316,7 +348,8 @@ class ChirpSpec:
             "sample_rate_hz",
         )
         try:
-            return cls(**{name: definition[name] for name in names})
+            values = {name: definition[name] for name in names}
+            return cls(**values, sweep_margin=definition.get("sweep_margin", 0.0))
         except KeyError as err:
             raise ChirpError(f"chirp definition lacks {err}") from None
 

@@ -5,6 +5,7 @@ Examples (the graph runs, e.g. ``flexhinge-bringup``)::
     flexhinge-ident -o ident_F                                   # thesis chirp: 100 mA on F
     flexhinge-ident --input V1a --voltage 20 --loop closed -o ident_V1a_closed
     flexhinge-ident --deflections 8.5 --period 2 --periods 5 --sweep linear -o one_deflection
+    flexhinge-ident --coherence 0.95 --sweep-margin 0.1 --max-amplitude 4 -o measured_F
 
 Every option is a parameter of the node (see ``flexhinge_ident.params.IDENT_SPECS``); anything
 after ``--ros-args`` goes to the node as is.  Exit codes: 0 the run completed, 1 it failed or was
@@ -32,6 +33,10 @@ _OPTIONS = {
     "period": "period_s",
     "periods": "n_periods",
     "drop": "drop_periods",
+    "sweep_margin": "sweep_margin",
+    "coherence": "coherence_target",
+    "kept": "kept_periods",
+    "max_amplitude": "max_amplitude_factor",
     "current": "coil_current_a",
     "force_constant": "force_constant_n_per_a",
     "torque": "torque_amplitude_nm",
@@ -63,6 +68,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--period", type=float, help="sweep period, s (default 1)")
     p.add_argument("--periods", type=int, help="periods per deflection (default 4)")
     p.add_argument("--drop", type=int, help="leading transient periods (default 1)")
+    p.add_argument(
+        "--sweep-margin", type=float, help="sweep f0/(1+m) .. f1*(1+m), claim [f0, f1] (default 0)"
+    )
+    p.add_argument(
+        "--coherence",
+        type=float,
+        help="measured mode: settle, keep periods and raise the amplitude until the claimed "
+        "outputs' coherence reaches this over [f0, f1] (default 0: fixed --periods)",
+    )
+    p.add_argument("--kept", type=int, help="measured mode: periods averaged (default 4, >= 3)")
+    p.add_argument(
+        "--max-amplitude",
+        type=float,
+        metavar="FACTOR",
+        help="measured mode: largest amplitude as a multiple of the nominal one (default 1)",
+    )
     p.add_argument("--current", type=float, help="F: coil current amplitude, A (default 0.1)")
     p.add_argument("--force-constant", type=float, help="F: coil force constant, N/A")
     p.add_argument("--torque", type=float, help="M: torque amplitude, N m")

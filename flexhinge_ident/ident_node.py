@@ -19,8 +19,9 @@ One run:
    plant ran free (faster than a recorder in another process takes it) is neither recorded nor
    counted as drops;
 4. per deflection (`flexhinge_ident.ident_sequence`): set the holder's ``deflection_deg`` before
-   answering sample ``k``, wait until settled, play the periodic chirp, publish its definition on
-   ``/ident/excitation_definition``;
+   answering sample ``k``, wait until settled, play the periodic chirp (fixed periods, or measured:
+   until the coherence target is met) and publish its definition on
+   ``/ident/excitation_definition`` (measured: once judged, with what it claimed and achieved);
 5. record a short tail, finish the bag, restore ``required_commands``, the dampers and the setpoint,
    and shut down (exit code 0, or 1 with the reason if the run failed).
 
@@ -366,7 +367,12 @@ class IdentNode(Node):
                 "the plant runs in real time: the run is not deterministic (lockstep is)"
             )
         self.sequence = IdentSequence(
-            self.chirp, s.deflections_deg, s.settle_s, s.settle_tolerance_deg, s.settle_timeout_s
+            self.chirp,
+            s.deflections_deg,
+            s.settle_s,
+            s.settle_tolerance_deg,
+            s.settle_timeout_s,
+            quality=s.quality,
         )
         plan = self._plan()
         self.writer = BagWriter(
@@ -430,6 +436,7 @@ class IdentNode(Node):
             "settle_s": s.settle_s,
             "settle_tolerance_deg": s.settle_tolerance_deg,
             "settle_timeout_s": s.settle_timeout_s,
+            "quality_target": dataclasses.asdict(s.quality) if s.quality else None,
             "plant_node": s.plant_node,
             "holder_node": s.holder_node,
             "damper_nodes": list(s.damper_nodes),
@@ -454,7 +461,8 @@ class IdentNode(Node):
         self._publish_excitation(self._last_answer)
 
     def _on_sample(self, data: bytes) -> None:
-        sec, nanosec, step, status, theta, *_ = self._sensor_codec.decode(data)
+        sec, nanosec, step, status, *outputs = self._sensor_codec.decode(data)
+        theta = outputs[0]
         if step == self._last_step:
             self._publish_excitation(self._last_answer)  # re-sent sample: same answer
             return
@@ -472,9 +480,9 @@ class IdentNode(Node):
                     self._restore()
             self._answer(sec, nanosec, step, 0.0)
             return
-        decision = self.sequence.on_sample(step, theta)
-        if decision.started is not None:
-            self._publish_definition(decision.started)
+        decision = self.sequence.on_sample(step, theta, tuple(outputs))
+        if decision.defined is not None:
+            self._publish_definition(decision.defined)
         if decision.finished:
             self.state = "tail"
             self._tail_left = max(1, round(_TAIL_S * self.chirp.sample_rate_hz))
@@ -494,7 +502,13 @@ class IdentNode(Node):
 
     def _publish_definition(self, segment: Any) -> None:
         s = self.settings
-        definition = self.chirp.definition(
+        played = dataclasses.replace(
+            self.chirp,
+            amplitude=segment.amplitude,
+            n_periods=segment.n_periods,
+            drop_periods=segment.drop_periods,
+        )
+        definition = played.definition(
             start_step=segment.start_step,
             deflection_deg=segment.deflection_deg,
             segment=segment.index,
@@ -503,7 +517,9 @@ class IdentNode(Node):
             settle_error_deg=segment.settle_error_deg,
             move_step=segment.move_step,
             loop=s.loop,
-            **s.chirp_extra,
+            earlier=segment.earlier,
+            quality=segment.quality,
+            **_scaled_extra(s.chirp_extra, segment.amplitude / (self.chirp.amplitude or 1.0)),
         )
         self.definitions.append(definition)
         self._definition_publisher.publish(String(data=json.dumps(definition, sort_keys=True)))
@@ -601,6 +617,14 @@ class IdentNode(Node):
                 f"{plant.get('required_commands', '')!r}",
                 final=True,
             )
+
+
+def _scaled_extra(extra: dict[str, Any], factor: float) -> dict[str, Any]:
+    """The chirp's extra keys at a raised amplitude (the coil current scales with the force)."""
+    out = dict(extra)
+    if "coil_current_a" in out and factor != 1.0:
+        out["coil_current_a"] = out["coil_current_a"] * factor
+    return out
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -21,9 +21,12 @@ from flexhinge_ident.chirp import (
     ChirpSpec,
     coil_force_n,
 )
+from flexhinge_ident.excitation_quality import QualityTarget
+from flexhinge_plant.calibration import OUTPUT_NAMES
 from flexhinge_runtime.params import ParameterError, ParamSpec, spec_table
 
 __all__ = [
+    "CLAIMED_OUTPUTS",
     "IDENT_SPECS",
     "RECORDER_SPECS",
     "REPLAY_SPECS",
@@ -49,6 +52,10 @@ _SAMPLE_RATE = ParamSpec(
     low=1.0,
     high=100_000.0,
 )
+
+#: The outputs an identification on each input claims by default (the thesis' FRFs: figure 11
+#: M -> theta, figure 12 F -> z1, figure 13 V1a -> V1b, and its mirror V2a -> V2b).
+CLAIMED_OUTPUTS = {"M": ("theta",), "F": ("z1",), "V1a": ("V1b",), "V2a": ("V2b",)}
 
 _COMMON_RECORD = (
     _SAMPLE_RATE,
@@ -255,6 +262,75 @@ IDENT_SPECS: dict[str, ParamSpec] = spec_table(
             "leading periods that are the plant's transient",
             low=0,
             high=10_000,
+        ),
+        ParamSpec(
+            "sweep_margin",
+            float,
+            0.0,
+            "",
+            "sweep beyond the claimed band [f0_hz, f1_hz]: from f0_hz/(1+m) to f1_hz*(1+m)",
+            low=0.0,
+            high=1.0,
+        ),
+        ParamSpec(
+            "coherence_target",
+            float,
+            0.0,
+            "",
+            "measured mode: play periods (and raise the amplitude) until the H1 coherence of "
+            "every claimed output reaches this over [f0_hz, f1_hz]; 0 = fixed n_periods",
+            low=0.0,
+            high=1.0,
+            high_open=True,
+        ),
+        ParamSpec(
+            "claim_outputs",
+            str,
+            "",
+            "",
+            "measured mode: comma-separated outputs whose coherence is claimed (theta, z1, z2, "
+            "V1b, V2b); '' = the input's own (M: theta, F: z1, V1a: V1b, V2a: V2b)",
+        ),
+        ParamSpec(
+            "kept_periods",
+            int,
+            4,
+            "",
+            "measured mode: periods averaged for the estimate (>= 3: coherence from fewer "
+            "averages is biased towards 1)",
+            low=3,
+            high=10_000,
+        ),
+        ParamSpec(
+            "settle_change_tolerance",
+            float,
+            0.02,
+            "",
+            "measured mode: largest estimated rest of the transient, relative to the response, "
+            "to call the response settled",
+            low=0.0,
+            low_open=True,
+            high=1.0,
+        ),
+        ParamSpec(
+            "max_transient_s",
+            float,
+            20.0,
+            "s",
+            "measured mode: rig time that may be dropped as transient at one amplitude",
+            low=0.0,
+            low_open=True,
+            high=3600.0,
+        ),
+        ParamSpec(
+            "max_amplitude_factor",
+            float,
+            1.0,
+            "",
+            "measured mode: largest amplitude as a multiple of the nominal one (1 = never raise; "
+            "it is doubled while the coherence is short)",
+            low=1.0,
+            high=100.0,
         ),
         ParamSpec(
             "coil_current_a",
@@ -496,6 +572,7 @@ class IdentSettings:
 
     chirp: ChirpSpec  # with the node's sample rate; the plant's rate is checked at start
     chirp_extra: dict[str, Any]
+    quality: QualityTarget | None  # measured mode, or None (fixed n_periods)
     deflections_deg: tuple[float, ...]
     loop: str
     settle_s: float
@@ -536,6 +613,7 @@ def chirp_for(values: dict[str, Any], sample_rate_hz: float) -> tuple[ChirpSpec,
             n_periods=values["n_periods"],
             drop_periods=values["drop_periods"],
             sample_rate_hz=sample_rate_hz,
+            sweep_margin=values["sweep_margin"],
         )
     except ChirpError as err:
         raise ParameterError("chirp", f"chirp: {err}") from None
@@ -546,11 +624,13 @@ def validate_ident(values: dict[str, Any], sample_rate_hz: float = 2000.0) -> Id
     """Validate a complete identification parameter set."""
     v = {name: spec.check(values[name]) for name, spec in IDENT_SPECS.items()}
     spec, extra = chirp_for(v, sample_rate_hz)
+    quality = quality_for(v, spec)
     dampers = parse_list(v["damper_nodes"])
     record = RecorderSettings(output=v["output"], **_record_settings(v))
     return IdentSettings(
         chirp=spec,
         chirp_extra=extra,
+        quality=quality,
         deflections_deg=parse_deflections(v["deflections_deg"]),
         loop=v["loop"],
         settle_s=v["settle_s"],
@@ -564,4 +644,27 @@ def validate_ident(values: dict[str, Any], sample_rate_hz: float = 2000.0) -> Id
         restore=v["restore"],
         exit_when_done=v["exit_when_done"],
         record=record,
+    )
+
+
+def quality_for(values: dict[str, Any], chirp: ChirpSpec) -> QualityTarget | None:
+    """The measured-mode target of a (validated) ident parameter set, or None (fixed periods)."""
+    if values["coherence_target"] == 0:
+        return None
+    names = parse_list(values["claim_outputs"]) or CLAIMED_OUTPUTS[chirp.input]
+    unknown = [n for n in names if n not in OUTPUT_NAMES]
+    if unknown:
+        raise ParameterError(
+            "claim_outputs",
+            f"claim_outputs must name outputs among {', '.join(OUTPUT_NAMES)}, got "
+            f"{', '.join(map(repr, unknown))}",
+        )
+    return QualityTarget(
+        coherence_min=values["coherence_target"],
+        band_hz=chirp.band_hz,
+        channels=tuple(names),
+        kept_periods=values["kept_periods"],
+        settle_tolerance=values["settle_change_tolerance"],
+        max_transient_periods=max(1, math.ceil(values["max_transient_s"] / chirp.period_s)),
+        max_amplitude_factor=values["max_amplitude_factor"],
     )

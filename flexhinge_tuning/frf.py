@@ -79,15 +79,19 @@ class PeriodicExcitation:
     ) -> PeriodicExcitation:
         """From the chirp definition an identification bag stores
         (``flexhinge_ident.chirp.ChirpSpec.definition``: ``period_samples``, ``n_periods``,
-        ``drop_periods``, ``f0_hz``, ``f1_effective_hz`` or ``f1_hz``, ``start_step``), for arrays
-        whose element 0 is plant step ``first_step``."""
+        ``drop_periods``, the claimed ``band_hz`` or else ``f0_hz`` and ``f1_effective_hz`` or
+        ``f1_hz``, ``start_step``), for arrays whose element 0 is plant step ``first_step``."""
         try:
             start = definition.get("start_step")
+            f_lo, f_hi = definition.get(
+                "band_hz",
+                (definition["f0_hz"], definition.get("f1_effective_hz", definition["f1_hz"])),
+            )
             return cls(
                 int(definition["period_samples"]),
                 int(definition["n_periods"]),
-                float(definition["f0_hz"]),
-                float(definition.get("f1_effective_hz", definition["f1_hz"])),
+                float(f_lo),
+                float(f_hi),
                 int(definition.get("drop_periods", 1)),
                 int(start) - int(first_step) if start is not None else 0,
             )

@@ -420,10 +420,13 @@ def _plot_measured(
     ax = fig.add_subplot(2, 1, 1)
     axc = fig.add_subplot(2, 1, 2, sharex=ax)
     drew = False
+    drawn: set[float] = set()  # the open loop is shared by every law at a deflection: once each
     for m in measured:
         est = m.open_loop if which == "open" else m.closed_loop
-        if est is None:
+        if est is None or (which == "open" and m.deflection_deg in drawn):
             continue
+        if which == "open":
+            drawn.add(m.deflection_deg)
         ch = _channel(est, output, input_)
         if ch is None:
             continue
