@@ -83,13 +83,14 @@ class PeriodicExcitation:
         ``f1_hz``, ``start_step``), for arrays whose element 0 is plant step ``first_step``."""
         try:
             start = definition.get("start_step")
+            period, n_periods = int(definition["period_samples"]), int(definition["n_periods"])
             f_lo, f_hi = definition.get(
                 "band_hz",
                 (definition["f0_hz"], definition.get("f1_effective_hz", definition["f1_hz"])),
             )
             return cls(
-                int(definition["period_samples"]),
-                int(definition["n_periods"]),
+                period,
+                n_periods,
                 float(f_lo),
                 float(f_hi),
                 int(definition.get("drop_periods", 1)),
