@@ -8,6 +8,7 @@ import json
 import time
 
 import numpy as np
+import pytest
 import scipy.signal
 from rig_harness import ComposedRig
 from rosbags.highlevel import AnyReader
@@ -52,6 +53,7 @@ def _coherence(d: dict, applied: dict, sensors: dict) -> tuple[np.ndarray, np.nd
     return f[band], coh[band]
 
 
+@pytest.mark.timeout(1800)  # two deflections of up to ~30 s of rig time each, on a loaded host
 def test_measured_mode_meets_the_coherence_target_on_f_z1_at_5_7_and_8_5_deg(tmp_path):
     bag = tmp_path / "measured_F"
     overrides = [
@@ -67,7 +69,7 @@ def test_measured_mode_meets_the_coherence_target_on_f_z1_at_5_7_and_8_5_deg(tmp
         "ident:sweep_margin:=0.1",
         "ident:kept_periods:=4",
         "ident:max_amplitude_factor:=4.0",
-        "ident:progress_period_s:=0.0",
+        "ident:progress_period_s:=10.0",
         "ident:exit_when_done:=false",
     ]
     with ComposedRig(overrides=overrides) as rig:
