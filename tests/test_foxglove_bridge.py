@@ -220,12 +220,15 @@ def test_zeta_c_set_from_the_viewer_reaches_the_damper_and_a_bad_value_changes_n
     client = ParamClient("/damper_a", timeout_s=30)
     try:
         assert client.get(["zeta_c"]) == {"zeta_c": 0.2}
+        # the same request as `flexhinge-param set`: the node's own reason, which the viewer got
+        accepted_directly, reason = client.set([("zeta_c", 5.0)])
     finally:
         client.close()
+    assert not accepted_directly and "zeta_c" in reason
     assert rejected == {"/damper_a.zeta_c": 0.2}
     assert damper.damper.settings.zeta_c == 0.2
-    messages = " | ".join(s["message"] for s in statuses)
-    assert "zeta_c must be in (0, 1], got 5" in messages, messages
+    messages = [s["message"] for s in statuses]
+    assert f"/damper_a: rejected zeta_c=5.0: {reason}" in messages, messages
     rig.set("damper_a", zeta_c=0.12)
 
 
@@ -275,12 +278,13 @@ def test_a_replayed_bag_is_forwarded_message_for_message(rig):
                         "1",
                         "--topics",
                         "/rig/sensors",
-                        "--remap",
-                        f"/rig/sensors:={REPLAYED}",
                         "--wait-for-subscribers",
                         "1",
                         "--wait-timeout",
                         "60",
+                        "--ros-args",  # (the command line's --remap a:=b is taken for ROS's)
+                        "-p",
+                        f"remap:=/rig/sensors:={REPLAYED}",
                     ],
                     stdout=subprocess.PIPE,
                     stderr=subprocess.STDOUT,
