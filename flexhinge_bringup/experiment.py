@@ -40,6 +40,8 @@ from flexhinge_runtime.arguments import OneLineParser, number, print_error, spec
 
 DEFLECTIONS_DEG = (0.0, 2.8, 5.7, 8.5)
 TUNE_DEFLECTIONS_DEG = (2.8, 5.7, 8.5)
+RIG_CALIBRATION = "rig"
+"""The calibration of the emulated plant the experiment measures on (the thesis' hardware)."""
 #: ident input name -> column of the applied-actuator row (torque, force, v1a, v2a)
 _APPLIED_COLUMN = {"M": 0, "F": 1, "V1a": 2, "V2a": 3}
 _OUTPUTS = ("theta", "z1", "z2", "V1b", "V2b")
@@ -354,11 +356,11 @@ def run_experiment(
     session = RigSession(
         [
             "-p",
-            "plant:model:=rig",
+            f"plant:model:={RIG_CALIBRATION}",
             "-p",
-            "nominal_holder:calibration:=rig",
+            f"nominal_holder:calibration:={RIG_CALIBRATION}",
             "-p",
-            "shaker_holder:calibration:=rig",
+            f"shaker_holder:calibration:={RIG_CALIBRATION}",
             "-p",
             "plant:max_steps:=0",
         ]
@@ -471,6 +473,7 @@ def run_experiment(
                         law,
                         (gain_ratio, zeta_c, freq_ratio),
                         stable=stable,
+                        plant=RIG_CALIBRATION,
                     )
                 )
                 log(

@@ -41,7 +41,7 @@ from matplotlib.figure import Figure
 from flexhinge_tuning.closed_loop import LOOPS, closed_loop_batch
 from flexhinge_tuning.errors import TuningInputError
 from flexhinge_tuning.plant_props import DEFAULT_PEAK_BAND_HZ, peak_in_band
-from flexhinge_tuning.thesis import TABLE_1, TABLE_2, TABLE_4, TABLE_5
+from flexhinge_tuning.thesis import TABLE_1, TABLE_2, TABLE_4, TABLE_5, basis
 from flexhinge_tuning.tuning import (
     DeflectionSearch,
     TuningResult,
@@ -84,6 +84,11 @@ class MeasuredDeflection:
     stable : bool, optional
         Whether the closed loop stayed stable on the rig (``False``: the rig tripped, so there is
         no closed-loop FRF); ``None`` if not known.
+    plant : str
+        The calibration of the emulated plant the records were measured on (``"rig"`` in the
+        experiment); it decides which thesis comparisons are calibration targets
+        (:func:`flexhinge_tuning.thesis.basis`). ``""`` for hardware: every comparison is then a
+        prediction.
     """
 
     deflection_deg: float
@@ -93,6 +98,7 @@ class MeasuredDeflection:
     params: tuple[float, float, float] | None = None
     variations: Mapping[str, Any] = field(default_factory=dict)
     stable: bool | None = None
+    plant: str = ""
 
 
 def _channel(est: Any, output: str, input_: str):
@@ -148,6 +154,23 @@ def _fmt(v: Any, spec: str = ".2f") -> str:
     if math.isinf(fv):
         return "inf"
     return format(fv, spec)
+
+
+BASIS_MARK = "*"
+BASIS_LEGEND = (
+    f"Thesis figures marked {BASIS_MARK} are calibration targets: the emulator's calibration was "
+    "fitted to them (`tools/calibrate_fit.py`), so agreement there shows the calibration, not "
+    "validation. Unmarked thesis figures are predictions (`basis` in report.json)."
+)
+
+
+def _thesis_value(row: Mapping[str, Any], key: str, spec: str) -> str:
+    """A thesis figure of a row as ``value`` plus the calibration-target mark when fitted."""
+    value = (row.get("thesis") or {}).get(key)
+    if value is None:
+        return _fmt(value, spec)
+    fitted = (row.get("basis") or {}).get(key) == "fitted"
+    return _fmt(value, spec) + (BASIS_MARK if fitted else "")
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -285,6 +308,7 @@ def measured_table(
         # the thesis' Table 5 holds the PPF measurements only
         thesis = TABLE_5.get(round(m.deflection_deg, 1)) if m.law == "ppf" else None
         row["thesis"] = thesis
+        row["basis"] = _bases("table_5", m.law, thesis, m.plant)
         rows.append(row)
     return rows
 
@@ -541,6 +565,15 @@ class ReportContent:
         }
 
 
+def _bases(
+    table: str, law: str, thesis: Mapping[str, Any] | None, calibration: str
+) -> dict[str, str] | None:
+    """Per compared figure, ``"fitted"`` (a calibration target) or ``"predicted"``."""
+    if not thesis:
+        return None
+    return {q: basis(table, law, q, calibration) for q in thesis}
+
+
 def _table_1_entry(r: TuningResult) -> dict[str, Any]:
     axes = r.grid.axes()
     return {
@@ -552,6 +585,9 @@ def _table_1_entry(r: TuningResult) -> dict[str, Any]:
         "ms_loop": r.ms_loop,
         "optimum": list(r.optimum),
         "thesis": list(TABLE_1[r.law]),
+        "basis": _bases(
+            "table_1", r.law, dict.fromkeys(("gain_ratio", "zeta_c", "freq_ratio")), r.source_name
+        ),
         "minimisers": {f"{s.deflection_deg:g}": list(s.minimiser) for s in r.searches},
         "region_extent": {f"{s.deflection_deg:g}": _region_extent(s, axes) for s in r.searches},
         "elapsed_s": r.elapsed_s,
@@ -584,6 +620,7 @@ def _table_2_rows(r: TuningResult) -> list[dict[str, Any]]:
                 "gm": e.gm,
                 "absolute": {"gain": e.gain, "zeta_c": e.zeta, "omega_c_hz": e.omega_c_hz},
                 "thesis": th,
+                "basis": _bases("table_2", r.law, th, r.source_name),
                 "thesis_table1_point": None
                 if et is None
                 else {
@@ -744,6 +781,9 @@ def _md_table_1(c: ReportContent) -> list[str]:
         "",
         _table(header, rows),
         "",
+        "The tuned parameters are predictions of the method on the calibration: no calibration "
+        "was fitted to Table 1.",
+        "",
     ]
     for entry in c.table_1:
         md += [f"- note ({entry['law'].upper()}, {entry['source']}): {n}" for n in entry["notes"]]
@@ -805,7 +845,6 @@ def _md_table_2(c: ReportContent) -> list[str]:
     rows = []
     for row in c.table_2:
         loop = _ms_loop_of(c, row["law"], row["source"])
-        thv = row["thesis"] or {}
         et = row["thesis_table1_point"]
         ab = row["absolute"]
         rows.append(
@@ -813,10 +852,11 @@ def _md_table_2(c: ReportContent) -> list[str]:
                 row["law"].upper(),
                 row["source"],
                 f"{row['deflection_deg']:g}",
-                f"{row['omega_par_hz']:.1f} ({_fmt(thv.get('omega_par_hz'), '.0f')})",
-                f"{row['open_loop_db']:.1f} ({_fmt(thv.get('open_loop_db'), '.1f')})",
-                f"{row['h2_reduction_pct']:.1f} ({_fmt(thv.get('h2_reduction_pct'), '.1f')})",
-                f"{row['peak_reduction_db']:.1f} ({_fmt(thv.get('peak_reduction_db'), '.1f')})",
+                f"{row['omega_par_hz']:.1f} ({_thesis_value(row, 'omega_par_hz', '.0f')})",
+                f"{row['open_loop_db']:.1f} ({_thesis_value(row, 'open_loop_db', '.1f')})",
+                f"{row['h2_reduction_pct']:.1f} ({_thesis_value(row, 'h2_reduction_pct', '.1f')})",
+                f"{row['peak_reduction_db']:.1f} "
+                f"({_thesis_value(row, 'peak_reduction_db', '.1f')})",
                 f"{row['inv_ms'][loop]:.3f}",
                 _fmt(row["stable"]),
                 "-"
@@ -850,6 +890,8 @@ def _md_table_2(c: ReportContent) -> list[str]:
         "sources: band-limited H2, stability not checked.",
         "",
         _table(header, rows),
+        "",
+        BASIS_LEGEND,
         "",
     ]
 
@@ -947,7 +989,7 @@ def _md_table_5(c: ReportContent) -> list[str]:
 
     def thesis_of(x: dict[str, Any], key: str) -> str:
         value = (x["thesis"] or {}).get(key)
-        return "" if value is None else f" ({_fmt(value, '.1f')})"
+        return "" if value is None else f" ({_thesis_value(x, key, '.1f')})"
 
     lines5 = []
     for x in rows5:
@@ -970,6 +1012,8 @@ def _md_table_5(c: ReportContent) -> list[str]:
         "## Table 5: measured effect of the tuned dampers (thesis' PPF figures in brackets)",
         "",
         _table(header, lines5),
+        "",
+        BASIS_LEGEND,
         "",
     ]
 

@@ -3,6 +3,7 @@ console command; bad tuning input gets one clear error."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -150,3 +151,48 @@ def test_bad_tuning_input_gets_one_clear_error(src: ModelSource) -> None:
         assert "\n" not in str(info.value)
     with pytest.raises(TuningInputError, match="at least one TuningResult"):
         write_report("/nonexistent-never-written", [])
+
+
+def test_the_calibration_targets_are_the_figures_the_calibration_reproduces(src) -> None:
+    """Every figure `thesis.basis` calls fitted is met by the shipped calibration to rounding
+    (it was solved for); RFC's reductions, called predicted, are not targets and differ."""
+    from flexhinge_tuning.thesis import CALIBRATION_TARGETS, TABLE_2, basis
+
+    quantities = ("omega_par_hz", "open_loop_db", "h2_reduction_pct", "peak_reduction_db")
+    for law in ("ppf", "rfc"):
+        for deg, thesis in TABLE_2[law].items():
+            ev = evaluate(src, law, TABLE_1[law], deg)
+            ours = dict(
+                zip(
+                    quantities,
+                    (ev.omega_par_hz, ev.peak_open_db, 100 * ev.h2_reduction, ev.peak_reduction_db),
+                    strict=True,
+                )
+            )
+            for q in quantities:
+                if basis("table_2", law, q, "model") == "fitted":
+                    assert ours[q] == pytest.approx(thesis[q], abs=0.01), (law, deg, q)
+            if law == "rfc":
+                assert abs(ours["h2_reduction_pct"] - thesis["h2_reduction_pct"]) > 0.05
+    assert ("table_2", "rfc", "peak_reduction_db") not in CALIBRATION_TARGETS["model"]
+    assert basis("table_5", "ppf", "peak_reduction_db", "my_lab.toml") == "predicted"
+
+
+def test_every_thesis_comparison_says_whether_it_was_fitted(small, tmp_path) -> None:
+    from flexhinge_tuning.report import BASIS_LEGEND
+
+    meas = [dataclasses.replace(_measured(8.5, "ppf", TABLE_1["ppf"])[0], plant="rig")]
+    write_report(tmp_path, small, measured=meas, plots=False)
+    tables = json.loads((tmp_path / "report.json").read_text())
+    for entry in tables["table_1"]:
+        assert set(entry["basis"].values()) == {"predicted"}
+    by_law = {(r["law"], r["deflection_deg"]): r["basis"] for r in tables["table_2"]}
+    assert by_law[("ppf", 8.5)]["peak_reduction_db"] == "fitted"
+    assert by_law[("ppf", 8.5)]["h2_reduction_pct"] == "fitted"
+    assert by_law[("rfc", 8.5)]["peak_reduction_db"] == "predicted"
+    assert by_law[("rfc", 8.5)]["omega_par_hz"] == "fitted"
+    (row5,) = tables["table_5"]
+    assert row5["basis"]["peak_reduction_db"] == "fitted"  # rig: fitted to Table 5's PPF
+    md = (tmp_path / "report.md").read_text()
+    assert BASIS_LEGEND in md
+    assert "(15.3*)" in md and "(14.8)" in md  # PPF fitted, RFC predicted at 8.5 deg
