@@ -27,13 +27,23 @@ class RosArgsError(ValueError):
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     """Split ``argv`` into the command's own arguments and the ROS arguments.
 
-    The command's own arguments are what `rclpy.utilities.remove_ros_args` leaves; the ROS
-    arguments are the contents of every ``--ros-args ... [--]`` section, in order (so that they
-    can be handed on to a node as ``["--ros-args", *ros]``).
-    """
-    from rclpy.utilities import remove_ros_args
+    The command's own arguments are everything outside the ``--ros-args ... [--]`` sections; the
+    ROS arguments are the contents of those sections, in order (so that they can be handed on to
+    a node as ``["--ros-args", *ros]``).
 
-    own = remove_ros_args(["_", *argv])[1:]
+    Not `rclpy.utilities.remove_ros_args`: besides the sections, it also strips every
+    ``from:=to`` token outside them (rcl's deprecated remapping form), which are the values of
+    ``flexhinge-bag replay --remap /a:=/b`` and ``flexhinge-param set /node name:=value``.
+    """
+    own: list[str] = []
+    inside = False
+    for arg in argv:
+        if arg == "--ros-args":
+            inside = True
+        elif arg == "--" and inside:
+            inside = False
+        elif not inside:
+            own.append(arg)
     return own, [arg for section in _ros_sections(argv) for arg in section]
 
 

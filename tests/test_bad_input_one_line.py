@@ -89,3 +89,14 @@ def test_one_line(case: str, tmp_path: Path) -> None:
     for leak in ("Traceback", "Exception", "Error:", "FATAL"):
         assert leak not in output, output
     assert not (tmp_path / "out").exists()  # a refused experiment leaves no output folder
+
+
+def test_split_ros_args_keeps_the_commands_own_name_value_arguments():
+    """``FROM:=TO`` outside ``--ros-args`` belongs to the command (``--remap``, ``param set``)."""
+    from flexhinge_runtime.ros_args import split_ros_args
+
+    argv = ["replay", "run1", "--remap", "/a:=/b", "--ros-args", "-p", "x:=1", "--", "--fast"]
+    assert split_ros_args(argv) == (
+        ["replay", "run1", "--remap", "/a:=/b", "--fast"],
+        ["-p", "x:=1"],
+    )
