@@ -41,8 +41,8 @@ from flexhinge_tuning.closed_loop import (  # noqa: E402
     inv_ms_batch,
     ms_frequency_grid,
 )
-from flexhinge_tuning.crosscheck import law_tf, python_control_closed_loop  # noqa: E402
 from flexhinge_tuning.tuning import Grid, ModelSource, tune  # noqa: E402
+from flexhinge_tuning.verification.crosscheck import law_tf, python_control_closed_loop  # noqa: E402
 
 SIGN = {"ppf": 1.0, "rfc": -1.0}
 

@@ -29,7 +29,7 @@ This module is the one definition of the laws: their names (:data:`LAWS`,
 (:func:`discretise`).  The damper, its parameters, the tuner's batched closed
 loop and gain margin, and the experiment all use it.  The only other
 formulations of the laws are the deliberately independent ones of the
-verification helpers (``flexhinge_tuning.crosscheck.law_tf``), which check
+verification helpers (``flexhinge_tuning.verification.crosscheck.law_tf``), which check
 the tuner against python-control.
 
 Normalised parameters (thesis eqs. 7-9) are ``gain_ratio = K / gm``,

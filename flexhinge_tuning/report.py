@@ -171,7 +171,7 @@ def crosscheck_result(result: TuningResult, *, n_freq: int = 2000) -> list[dict[
     frequency-domain integration; ``1/Ms`` of the leafspring-A loop by the batch route and by
     ``control.stability_margins`` (FRD, returnall, min) and a direct ``min |1 + L|``.
     """
-    from flexhinge_tuning.crosscheck import h2_frequency_integral, python_control_point
+    from flexhinge_tuning.verification.crosscheck import h2_frequency_integral, python_control_point
 
     if result.source_kind != "model" or result.source is None:
         return []

@@ -17,14 +17,14 @@ from flexhinge_tuning.closed_loop import (
     inv_ms_batch,
     ms_frequency_grid,
 )
-from flexhinge_tuning.crosscheck import (
+from flexhinge_tuning.gain_margin import gain_margin_from_samples, loop_gain_margin
+from flexhinge_tuning.tuning import ModelSource, evaluate
+from flexhinge_tuning.verification.crosscheck import (
     h2_frequency_integral,
     law_tf,
     python_control_closed_loop,
     python_control_point,
 )
-from flexhinge_tuning.gain_margin import gain_margin_from_samples, loop_gain_margin
-from flexhinge_tuning.tuning import ModelSource, evaluate
 
 SIGN = {"ppf": 1.0, "rfc": -1.0}
 

@@ -11,8 +11,8 @@ import pytest
 from flexhinge_tuning.closed_loop import ms_frequency_grid
 from flexhinge_tuning.errors import TuningInputError
 from flexhinge_tuning.frf import INPUT_NAMES, assemble_frd, estimate_frf, periodic_chirp
-from flexhinge_tuning.simulate import model_frd, simulate_record
 from flexhinge_tuning.tuning import FrdSource, Grid, ModelSource, evaluate, tune
+from flexhinge_tuning.verification.simulate import model_frd, simulate_record
 
 DEGS = (2.8, 5.7, 8.5)
 

@@ -20,7 +20,7 @@ from flexhinge_tuning.frf import (
     periodic_chirp,
     save_frf_set,
 )
-from flexhinge_tuning.simulate import sampled_response, simulate_record
+from flexhinge_tuning.verification.simulate import sampled_response, simulate_record
 
 FS = 2000.0
 PERIOD = 4000  # 2 s: 0.5 Hz resolution

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from flexhinge_tuning.closed_loop import ms_frequency_grid
-from flexhinge_tuning.crosscheck import brute_force_search
 from flexhinge_tuning.report import crosscheck_result
 from flexhinge_tuning.thesis import TABLE_1, TABLE_2
 from flexhinge_tuning.tuning import Grid, ModelSource, evaluate, tune
+from flexhinge_tuning.verification.crosscheck import brute_force_search
 
 
 @pytest.fixture(scope="module")

@@ -12,9 +12,9 @@ import pytest
 from flexhinge_tuning.closed_loop import closed_loop_f_z1
 from flexhinge_tuning.errors import TuningInputError
 from flexhinge_tuning.report import MeasuredDeflection, measured_table, write_report
-from flexhinge_tuning.simulate import model_frd
 from flexhinge_tuning.thesis import TABLE_1, TABLE_5
 from flexhinge_tuning.tuning import Grid, ModelSource, evaluate, tune
+from flexhinge_tuning.verification.simulate import model_frd
 
 
 @pytest.fixture(scope="module")

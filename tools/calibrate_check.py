@@ -23,18 +23,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import warnings
-from pathlib import Path
 
 import control as ct
 import numpy as np
 from scipy.integrate import trapezoid
 from scipy.optimize import minimize_scalar
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from flexhinge_plant.modal_model import DeflectionModel  # noqa: E402
+from flexhinge_plant.modal_model import DeflectionModel
 
 T = 1 / 2000
 PPF = (0.51, 0.12, 1.30)

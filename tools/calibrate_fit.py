@@ -16,6 +16,8 @@ Gauss-Seidel sweeps):
   H2 norm of F->z1 by the Table 2 figure ("rig" reuses the model's low-mode residues: the low-
   frequency F->z1 behaviour of simulation and measurement is alike, thesis figure 18).
 
+The loop analysis is the project's own (the tuner's closed loop and H2, the damper's discrete
+law, the gain margin); ``tools/calibrate_check.py`` repeats it independently with python-control.
 Everything else (mode set, couplings to the other channels, feed-through, actuator delays) is a
 design choice written down in ``DESIGNS`` with its reason. Run::
 
@@ -29,20 +31,23 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
+import control as ct
 import numpy as np
-from scipy.linalg import eigvals, solve_continuous_lyapunov
+from scipy.linalg import eigvals
 from scipy.optimize import brentq, minimize_scalar
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from flexhinge_control.resonant import discretise, unit_response
+from flexhinge_plant.calibration import parse_calibration
+from flexhinge_plant.discretise import zoh_state_space
+from flexhinge_plant.modal_model import DeflectionModel
+from flexhinge_tuning.closed_loop import closed_loop_batch, h2_lyapunov, loop_distance, sub_plant
+from flexhinge_tuning.gain_margin import loop_gain_margin
+from flexhinge_tuning.verification.crosscheck import damper_block
 
-from flexhinge_plant.calibration import parse_calibration  # noqa: E402
-from flexhinge_plant.discretise import zoh  # noqa: E402
-from flexhinge_plant.modal_model import DeflectionModel  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 ZETA = 0.005  # thesis: 0.5 % modal damping
 J_STAGE = 0.05  # kg*m^2, nominal stage + 1 kg brass end mass at ~0.2 m: holding 8.5 deg ~ 0.19 N*m
@@ -319,56 +324,38 @@ def build(d: dict[str, Any], name: str, xs: Any, only: int | None = None) -> Def
 
 
 # ------------------------------------------------------------------------------------------------
-# Loop analysis (numpy; tools/calibrate_check.py repeats it independently with python-control).
+# Loop analysis: the project's own closed loop (flexhinge_tuning.closed_loop), H2, gain margin and
+# the damper's discrete law (flexhinge_control.resonant.discretise, the section the damper runs);
+# tools/calibrate_check.py repeats it independently with python-control.
 # ------------------------------------------------------------------------------------------------
-def second_order(kind: str, k: float, zc: float, wc: float) -> tuple[np.ndarray, ...]:
-    """PPF k wc^2/(s^2+2 zc wc s+wc^2) or RFC k s^2/(...) as (A, B, C, D)."""
-    a = np.array([[0.0, wc], [-wc, -2 * zc * wc]])
-    b = np.array([[0.0], [wc]])
-    if kind == "ppf":
-        return a, b, np.array([[k, 0.0]]), np.zeros((1, 1))
-    # k s^2/den = k - k (2 zc wc s + wc^2)/den; with x1' = wc x2, x2' = -wc x1 - 2zc wc x2 + wc u
-    return a, b, np.array([[-k, -2 * zc * k]]), np.array([[k]])
+LoopMatrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
-def discrete_controller(ctrl: tuple[np.ndarray, ...], wc: float, delay: int = 1):
-    """Tustin (prewarped at wc) discretisation followed by ``delay`` samples of delay."""
-    a, b, c, d = _tustin(*ctrl, wc / math.tan(wc * T_RIG / 2))
-    for _ in range(delay):
-        n = a.shape[0]
-        a = np.block([[a, np.zeros((n, 1))], [c, np.zeros((1, 1))]])
-        b = np.vstack([b, d])
-        c = np.hstack([np.zeros((1, n)), np.ones((1, 1))])
-        d = np.zeros((1, 1))
-    return a, b, c, d
+def continuous_closed_loop(
+    model: DeflectionModel, deg: float, law: str, gain: float, zc: float, wc: float
+) -> LoopMatrices:
+    """F->z1 with identical dampers on both leafsprings, continuous time: (A, B, C, D).
+
+    ``gain = 0`` gives the open loop (the plant plus decoupled controller states).
+    """
+    sp = sub_plant(*model.matrices(deg))
+    a, b, c, d, _ok = closed_loop_batch(sp, law, np.array([gain]), np.array([zc]), np.array([wc]))
+    return a[0], b[0][:, None], c[0][None, :], np.array([[d[0]]])
 
 
-def _tustin(a, b, c, d, alpha: float):
-    """Bilinear map s = alpha (z - 1) / (z + 1) of a state-space system."""
-    m = np.linalg.inv(alpha * np.eye(a.shape[0]) - a)
-    k = math.sqrt(2 * alpha)
-    return (alpha * np.eye(a.shape[0]) + a) @ m, k * m @ b, k * c @ m, d + c @ m @ b
-
-
-def closed_loop(a, b, c, d, ctrl, sign: float, legs=(0, 1)):
-    """Close identical dampers on the listed leafsprings; return F->z1 (A, B, C, D)."""
-    ac, bc, cc, dc = ctrl
-    iv = [2 + leg for leg in legs]
-    ov = [3 + leg for leg in legs]
-    nl = len(legs)
-    ac2, bc2 = np.kron(np.eye(nl), ac), np.kron(np.eye(nl), bc)
-    cc2, dc2 = np.kron(np.eye(nl), cc), np.kron(np.eye(nl), dc)
-    bv, cv = b[:, iv], c[ov, :]
-    dvv, dvf = d[np.ix_(ov, iv)], d[ov, 1][:, None]
-    bf, cz = b[:, [1]], c[[1], :]
-    dzv, dzf = d[np.ix_([1], iv)], d[[1], [1]][:, None]
-    e = np.linalg.inv(np.eye(nl) - sign * dc2 @ dvv)
-    ux, uc, uf = e @ (sign * dc2 @ cv), e @ (sign * cc2), e @ (sign * dc2 @ dvf)
-    acl = np.block([[a + bv @ ux, bv @ uc], [bc2 @ (cv + dvv @ ux), ac2 + bc2 @ dvv @ uc]])
-    bcl = np.vstack([bf + bv @ uf, bc2 @ (dvf + dvv @ uf)])
-    ccl = np.hstack([cz + dzv @ ux, dzv @ uc])
-    dcl = dzf + dzv @ uf
-    return acl, bcl, ccl, dcl
+def sampled_closed_loop(
+    model: DeflectionModel, deg: float, law: str | None, gain: float, zc: float, wc: float
+) -> LoopMatrices:
+    """F->z1 of the 2 kHz rig: plant ZOH, the damper's Tustin section (pre-warped at ``wc``)
+    followed by one sample of computation delay, on both leafsprings; ``law=None``: open loop."""
+    plant = zoh_state_space(model.state_space(deg), T_RIG)
+    if law is None:
+        sys = plant
+    else:
+        section = discretise(law, gain, zc, wc / (2 * math.pi), 1 / T_RIG)  # signed: u = C_s y
+        ctrl = ct.ss(section.to_control() * ct.tf([1.0], [1.0, 0.0], T_RIG))
+        sys = ct.feedback(plant, damper_block(ctrl), sign=+1)
+    return sys.A, sys.B[:, [1]], sys.C[[1], :], sys.D[[1], :][:, [1]]
 
 
 def response(sys4, f, dt=None):
@@ -395,74 +382,64 @@ def peak_db(sys4, f0, dt=None, lo=0.5, hi=2.0) -> float:
 
 def h2(sys4) -> float:
     acl, bcl, ccl, _ = sys4
-    p = solve_continuous_lyapunov(acl, -bcl @ bcl.T)
-    return math.sqrt(max(float((ccl @ p @ ccl.T)[0, 0]), 0.0))
+    return h2_lyapunov(acl, bcl[:, 0], ccl[0])
 
 
 def ppf_figures(model: DeflectionModel, deg: float, sampled: bool) -> tuple[float, float, float]:
     """Open-loop peak (dB), PPF peak reduction (dB), PPF H2 reduction (continuous only)."""
-    a, b, c, d = model.matrices(deg)
     fp = model.parasitic_frequency_hz(deg)
     wc = PPF[2] * 2 * math.pi * fp
-    gm = 1 / model.dc_gain(deg)[3, 2]
-    ctrl = second_order("ppf", PPF[0] * gm, PPF[1], wc)
-    ol = closed_loop(a, b, c, d, second_order("ppf", 0.0, 0.1, wc), +1)
+    gm = 1 / model.dc_gain(deg)[3, 2]  # the PPF gain margin (flexhinge_tuning.gain_margin)
+    ol = continuous_closed_loop(model, deg, "ppf", 0.0, 0.1, wc)
     pk = peak_db(ol, fp)
     if not sampled:
-        cl = closed_loop(a, b, c, d, ctrl, +1)
+        cl = continuous_closed_loop(model, deg, "ppf", PPF[0] * gm, PPF[1], wc)
         if np.max(eigvals(cl[0]).real) >= 0:
             raise RuntimeError("PPF closed loop unstable")
         return pk, pk - peak_db(cl, fp), 1 - h2(cl) / h2(ol)
-    ad, bd = zoh(a, b, T_RIG)
-    old = closed_loop(ad, bd, c, d, discrete_controller(second_order("ppf", 0, 0.1, wc), wc), +1)
-    cld = closed_loop(ad, bd, c, d, discrete_controller(ctrl, wc), +1)
+    old = sampled_closed_loop(model, deg, None, 0.0, 0.1, wc)
+    cld = sampled_closed_loop(model, deg, "ppf", PPF[0] * gm, PPF[1], wc)
     if np.max(np.abs(eigvals(cld[0]))) >= 1:
         raise RuntimeError("sampled PPF closed loop unstable")
     return pk, peak_db(old, fp, T_RIG) - peak_db(cld, fp, T_RIG), float("nan")
 
 
 def rfc_gain_margin(model: DeflectionModel, deg: float) -> float:
-    """Smallest gain margin of the leafspring-A loop with the RFC shape at K = 1 (negative fb)."""
-    f = np.geomspace(1.0, 2e5, 400_000)
-    g = model.frequency_response(deg, f)[3, 2]
-    wc = RFC[2] * 2 * math.pi * model.parasitic_frequency_hz(deg)
-    s = 2j * np.pi * f
-    loop = s**2 / (s**2 + 2 * RFC[1] * wc * s + wc**2) * g
-    im = loop.imag
-    idx = np.nonzero(np.sign(im[:-1]) != np.sign(im[1:]))[0]
-    t = im[idx] / (im[idx] - im[idx + 1])
-    re = loop.real[idx] + t * (loop.real[idx + 1] - loop.real[idx])
-    re = re[re < 0]
-    return float(1 / np.max(-re)) if re.size else math.inf
+    """Gain margin of the leafspring-A loop with the RFC shape (flexhinge_tuning.gain_margin)."""
+    wc_hz = RFC[2] * model.parasitic_frequency_hz(deg)
+    return loop_gain_margin(
+        lambda f: model.frequency_response(deg, f)[3, 2],
+        "rfc",
+        RFC[1],
+        wc_hz,
+        f_max_hz=2e5,
+        n_points=400_000,
+    )[0]
 
 
 def loop_summary(model: DeflectionModel, deg: float) -> dict[str, float]:
     """PPF and RFC at Table 1 values: continuous and sampled (2 kHz, ZOH, 1 sample delay)."""
-    a, b, c, d = model.matrices(deg)
     fp = model.parasitic_frequency_hz(deg)
     wp = 2 * math.pi * fp
-    ad, bd = zoh(a, b, T_RIG)
     out: dict[str, float] = {
         "gm": 1 / model.dc_gain(deg)[3, 2],
         "gm_rfc": rfc_gain_margin(model, deg),
     }
-    ol = closed_loop(a, b, c, d, second_order("ppf", 0.0, 0.1, wp), +1)
+    ol = continuous_closed_loop(model, deg, "ppf", 0.0, 0.1, wp)
     pk = peak_db(ol, fp)
-    for law, par, gm, sign in (("ppf", PPF, out["gm"], +1), ("rfc", RFC, out["gm_rfc"], -1)):
+    f = np.geomspace(1.0, 2e4, 40_000)
+    g11 = model.frequency_response(deg, f)[3, 2]
+    for law, par, gm in (("ppf", PPF, out["gm"]), ("rfc", RFC, out["gm_rfc"])):
         wc = par[2] * wp
-        ctrl = second_order(law, par[0] * gm, par[1], wc)
-        cl = closed_loop(a, b, c, d, ctrl, sign)
+        cl = continuous_closed_loop(model, deg, law, par[0] * gm, par[1], wc)
         out[f"{law}_cont_max_re"] = float(np.max(eigvals(cl[0]).real))
-        # 1/Ms of the leafspring-A loop alone (positive feedback: S = 1/(1 - L))
-        f = np.geomspace(1.0, 2e4, 40_000)
-        sw = 2j * np.pi * f
-        shape = (wc**2 if law == "ppf" else sw**2) / (sw**2 + 2 * par[1] * wc * sw + wc**2)
-        loop = sign * par[0] * gm * shape * model.frequency_response(deg, f)[3, 2]
-        out[f"{law}_inv_ms"] = float(np.min(np.abs(1 - loop)))
+        # 1/Ms of the leafspring-A loop alone (the law's sign folded in: S = 1/(1 - C_s G))
+        cs = par[0] * gm * unit_response(law, par[1], wc, 2 * np.pi * f)
+        out[f"{law}_inv_ms"] = float(np.min(loop_distance("a", cs, g11, 0, 0, 0)))
         if out[f"{law}_cont_max_re"] < 0:
             out[f"{law}_red_db"] = pk - peak_db(cl, fp)
             out[f"{law}_h2_red"] = 1 - h2(cl) / h2(ol)
-        cld = closed_loop(ad, bd, c, d, discrete_controller(ctrl, wc), sign)
+        cld = sampled_closed_loop(model, deg, law, par[0] * gm, par[1], wc)
         out[f"{law}_samp_max_abs_z"] = float(np.max(np.abs(eigvals(cld[0]))))
     return out
 

@@ -9,6 +9,10 @@
 * :func:`h2_frequency_integral` -- ``sqrt(1/pi int_0^inf |H(jw)|^2 dw)`` on a grid that resolves
   every lightly damped pole (points spaced in units of the pole's half bandwidth).
 * :func:`brute_force_search` -- a grid search with :func:`python_control_point` per point.
+
+The laws are formulated here a second time, on purpose (:func:`law_tf`, python-control transfer
+functions from the thesis' equations 1 and 2): this is the independent copy the tuner's law of
+:mod:`flexhinge_control.resonant` is checked against, not a second definition to use.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from scipy.integrate import trapezoid
 
 from flexhinge_control.resonant import FEEDBACK_SIGN
 from flexhinge_tuning.closed_loop import h2_lyapunov
-from flexhinge_tuning.tuning import Grid
+from flexhinge_tuning.grid import Grid
 
 __all__ = [
     "brute_force_search",
@@ -38,13 +42,18 @@ __all__ = [
 
 
 def law_tf(law: str, gain: float, zeta: float, wc: float) -> ct.TransferFunction:
-    """Unsigned law as a python-control transfer function (``wc`` in rad/s)."""
+    """Unsigned law as a python-control transfer function (``wc`` in rad/s).
+
+    The independent cross-check formulation of thesis eqs. 1 and 2 (see the module docstring);
+    the damper and the tuner use :mod:`flexhinge_control.resonant`.
+    """
     num = [gain * wc**2] if law == "ppf" else [gain, 0.0, 0.0]
     return ct.tf(num, [1.0, 2 * zeta * wc, wc**2])
 
 
-def damper_block(c: ct.TransferFunction) -> ct.StateSpace:
-    """4x5 feedback block: V1b -> V1a and V2b -> V2a through identical controllers ``c``."""
+def damper_block(c: ct.LTI) -> ct.StateSpace:
+    """4x5 feedback block: V1b -> V1a and V2b -> V2a through identical controllers ``c``
+    (continuous or discrete: the block has the sample time of ``c``)."""
     one = ct.ss(c)
     n = one.nstates
     a = np.kron(np.eye(2), one.A)
@@ -55,7 +64,7 @@ def damper_block(c: ct.TransferFunction) -> ct.StateSpace:
         b[leg * n : (leg + 1) * n, 3 + leg] = one.B[:, 0]
         cm[2 + leg, leg * n : (leg + 1) * n] = one.C[0]
         d[2 + leg, 3 + leg] = one.D[0, 0]
-    return ct.ss(a, b, cm, d)
+    return ct.ss(a, b, cm, d, one.dt)
 
 
 def python_control_closed_loop(
