@@ -45,12 +45,12 @@ import numpy as np
 import scipy.signal
 
 from flexhinge_control.damper_params import DamperSettings
-from flexhinge_control.resonant import SecondOrderSection, discretise
+from flexhinge_control.resonant import SecondOrderSection, SectionCascade, discretise
 
 __all__ = ["Damper", "section_for"]
 
 
-def section_for(settings: DamperSettings) -> SecondOrderSection:
+def section_for(settings: DamperSettings) -> SecondOrderSection | SectionCascade:
     """Return the discrete section that runs for ``settings``.
 
     Parameters
@@ -60,12 +60,42 @@ def section_for(settings: DamperSettings) -> SecondOrderSection:
 
     Returns
     -------
-    SecondOrderSection
-        Signed (``u = section * y``) Tustin pre-warped section; a zero section
-        for law ``off``.
+    SecondOrderSection or SectionCascade
+        Signed (``u = section * y``) Tustin pre-warped section (a cascade of
+        two for ``rfc_lp``); a zero section for law ``off``.
     """
     gain, zeta_c, omega_c_hz = settings.effective_parameters()
-    return discretise(settings.law, gain, zeta_c, omega_c_hz, settings.sample_rate_hz)
+    return discretise(
+        settings.law,
+        gain,
+        zeta_c,
+        omega_c_hz,
+        settings.sample_rate_hz,
+        omega_lp_hz=settings.effective_omega_lp_hz,
+    )
+
+
+def _stages(section: SecondOrderSection | SectionCascade) -> tuple[SecondOrderSection, ...]:
+    """The second-order sections a law runs as, in signal order."""
+    return section.sections if isinstance(section, SectionCascade) else (section,)
+
+
+class _Stage:
+    """A further second-order section of a cascade (transposed direct form II)."""
+
+    __slots__ = ("b0", "b1", "b2", "a1", "a2", "z0", "z1")
+
+    def __init__(self, section: SecondOrderSection) -> None:
+        self.b0, self.b1, self.b2 = section.b
+        _, self.a1, self.a2 = section.a
+        self.z0 = 0.0
+        self.z1 = 0.0
+
+    def step(self, u: float) -> float:
+        y = self.b0 * u + self.z0
+        self.z0 = self.b1 * u - self.a1 * y + self.z1
+        self.z1 = self.b2 * u - self.a2 * y
+        return y
 
 
 class _Layer:
@@ -83,12 +113,15 @@ class _Layer:
         "ramp",
         "n",
         "section",
+        "rest",
     )
 
-    def __init__(self, section: SecondOrderSection, ramp: list[float]) -> None:
+    def __init__(self, section: SecondOrderSection | SectionCascade, ramp: list[float]) -> None:
         self.section = section
-        self.b0, self.b1, self.b2 = section.b
-        _, self.a1, self.a2 = section.a
+        first, *others = _stages(section)
+        self.b0, self.b1, self.b2 = first.b
+        _, self.a1, self.a2 = first.a
+        self.rest = [_Stage(sec) for sec in others]  # empty for PPF / RFC
         self.zero = section.is_zero
         self.z0 = 0.0
         self.z1 = 0.0
@@ -102,7 +135,17 @@ class _Layer:
         y = self.b0 * u + self.z0
         self.z0 = self.b1 * u - self.a1 * y + self.z1
         self.z1 = self.b2 * u - self.a2 * y
+        for stage in self.rest:
+            y = stage.step(y)
         return y
+
+    def warm_start(self, history: np.ndarray) -> None:
+        """Set the states to those after running through ``history`` from rest."""
+        x = history
+        states = [self, *self.rest]
+        for stage, sec in zip(states, _stages(self.section), strict=True):
+            x, zf = scipy.signal.lfilter(sec.b, sec.a, x, zi=np.zeros(2))
+            stage.z0, stage.z1 = float(zf[0]), float(zf[1])
 
     def weight(self) -> float:
         """Return the current fade-in weight and advance the schedule."""
@@ -274,8 +317,7 @@ class Damper:
                     if count:
                         pos = self._hpos
                         hist = np.concatenate((self._hist[pos:], self._hist[:pos]))[-count:]
-                        _, zf = scipy.signal.lfilter(section.b, section.a, hist, zi=np.zeros(2))
-                        layer.z0, layer.z1 = float(zf[0]), float(zf[1])
+                        layer.warm_start(hist)
                 if ramp:
                     self._layers.append(layer)
                 else:

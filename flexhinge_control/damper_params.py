@@ -11,7 +11,8 @@ Ranges, and why:
 
 ``law``
     ``'off'`` (default: a node never starts damping by itself), ``'ppf'``,
-    ``'rfc'``.
+    ``'rfc'``, ``'rfc_lp'`` (RFC with a second-order Butterworth roll-off,
+    :mod:`flexhinge_control.resonant`).
 ``parameterisation``
     ``'normalised'`` (thesis eqs. 7-9, needs ``gm`` and ``omega_par_hz``)
     or ``'absolute'`` (``gain``, ``zeta_c``, ``omega_c_hz``).  The
@@ -43,6 +44,14 @@ Ranges, and why:
 ``omega_c_hz``
     Absolute controller frequency, Hz, > 0 and below Nyquist (the Tustin
     pre-warp ``tan(wc T / 2)`` is infinite at Nyquist).
+``lp_ratio``
+    Roll-off corner of ``rfc_lp``, normalised like ``freq_ratio``:
+    ``omega_lp / omega_par`` in [1, 40] (default
+    :data:`~flexhinge_control.resonant.DEFAULT_LP_RATIO`, two octaves above
+    the mode); ``lp_ratio * omega_par_hz`` must be below Nyquist.
+``omega_lp_hz``
+    Absolute roll-off corner of ``rfc_lp``, Hz, > 0 and below Nyquist
+    (default 200 Hz).
 ``output_min_v``, ``output_max_v``
     Piezo amplifier range, V, in [-10000, 10000], min < max; default
     -500..+1500 V.
@@ -57,7 +66,13 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from flexhinge_control.resonant import LAWS, to_absolute, to_normalised
+from flexhinge_control.resonant import (
+    DEFAULT_LP_RATIO,
+    LAWS,
+    ROLLED_OFF_LAWS,
+    to_absolute,
+    to_normalised,
+)
 from flexhinge_runtime.params import (
     ParameterError,
     ParamSpec,
@@ -158,6 +173,24 @@ _SPECS: tuple[ParamSpec, ...] = (
         low_open=True,
     ),
     ParamSpec(
+        "lp_ratio",
+        float,
+        DEFAULT_LP_RATIO,
+        "",
+        "roll-off corner of rfc_lp, normalised: omega_lp/omega_par",
+        low=1.0,
+        high=40.0,
+    ),
+    ParamSpec(
+        "omega_lp_hz",
+        float,
+        200.0,
+        "Hz",
+        "absolute roll-off corner of rfc_lp (below Nyquist)",
+        low=0.0,
+        low_open=True,
+    ),
+    ParamSpec(
         "output_min_v",
         float,
         -500.0,
@@ -210,6 +243,8 @@ class DamperSettings:
     omega_par_hz: float
     gain: float
     omega_c_hz: float
+    lp_ratio: float
+    omega_lp_hz: float
     output_min_v: float
     output_max_v: float
     transition_s: float
@@ -230,6 +265,22 @@ class DamperSettings:
                 omega_par_hz=self.omega_par_hz,
             )
         return self.gain, self.zeta_c, self.omega_c_hz
+
+    @property
+    def effective_omega_lp_hz(self) -> float | None:
+        """Roll-off corner the damper runs with (Hz); ``None`` for a law without roll-off."""
+        if self.law not in ROLLED_OFF_LAWS:
+            return None
+        if self.parameterisation == "normalised":
+            return to_absolute(
+                self.gain_ratio,
+                self.zeta_c,
+                self.freq_ratio,
+                gm=self.gm,
+                omega_par_hz=self.omega_par_hz,
+                lp_ratio=self.lp_ratio,
+            )[3]
+        return self.omega_lp_hz
 
     @property
     def effective_gain(self) -> float:
@@ -281,7 +332,19 @@ def _cross_check(values: dict[str, Any], sample_rate_hz: float) -> None:
                 f"freq_ratio * omega_par_hz must be below the Nyquist frequency {nyquist:g} Hz, "
                 f"got {values['freq_ratio']:g} * {values['omega_par_hz']:g} = {fc:g} Hz",
             )
+        if law in ROLLED_OFF_LAWS and values["lp_ratio"] * values["omega_par_hz"] >= nyquist:
+            raise ParameterError(
+                "lp_ratio",
+                f"lp_ratio * omega_par_hz must be below the Nyquist frequency {nyquist:g} Hz, "
+                f"got {values['lp_ratio']:g} * {values['omega_par_hz']:g} Hz",
+            )
     else:
+        if law in ROLLED_OFF_LAWS and values["omega_lp_hz"] >= nyquist:
+            raise ParameterError(
+                "omega_lp_hz",
+                f"omega_lp_hz must be in (0, {nyquist:g}) (below Nyquist at {sample_rate_hz:g} "
+                f"Hz sampling), got {values['omega_lp_hz']:g}",
+            )
         if values["omega_c_hz"] >= nyquist:
             raise ParameterError(
                 "omega_c_hz",
@@ -404,6 +467,8 @@ def convert(settings: DamperSettings, parameterisation: str) -> DamperSettings:
             "gain": settings.effective_gain,
             "omega_c_hz": settings.effective_omega_c_hz,
         }
+        if settings.effective_omega_lp_hz is not None:
+            changes["omega_lp_hz"] = settings.effective_omega_lp_hz
     elif parameterisation == "normalised":
         for name in ("gm", "omega_par_hz"):
             if getattr(settings, name) <= 0.0:
@@ -411,18 +476,21 @@ def convert(settings: DamperSettings, parameterisation: str) -> DamperSettings:
                     name,
                     f"{name} must be set (> 0) to convert to normalised parameters",
                 )
-        kbar, _, wbar = to_normalised(
+        kbar, _, wbar, lbar = to_normalised(
             settings.gain,
             settings.zeta_c,
             settings.omega_c_hz,
             gm=settings.gm,
             omega_par_hz=settings.omega_par_hz,
+            omega_lp_hz=settings.omega_lp_hz,
         )
         changes = {
             "parameterisation": "normalised",
             "gain_ratio": kbar,
             "freq_ratio": wbar,
         }
+        if settings.law in ROLLED_OFF_LAWS:
+            changes["lp_ratio"] = lbar
     else:
         raise ParameterError(
             "parameterisation",

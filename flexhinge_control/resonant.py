@@ -9,6 +9,14 @@ damping and ``omega_c`` the controller frequency:
 * RFC, resonant feedback control:
   ``C(s) = K s^2 / (s^2 + 2 zeta_c wc s + wc^2)``, fed back *negatively*,
   ``u = -C y``;
+* RFC with roll-off, ``rfc_lp``: RFC followed by a second-order Butterworth
+  low-pass, ``C(s) = K s^2 / (s^2 + 2 zeta_c wc s + wc^2) *
+  wl^2 / (s^2 + sqrt(2) wl s + wl^2)``, fed back negatively like RFC; the
+  corner ``omega_lp`` (``wl``) is a parameter of the law, normalised like
+  ``omega_c``: ``lp_ratio = omega_lp / omega_par``.  Plain RFC keeps its
+  loop gain ``K`` up to far above the band, where the actuator channel's
+  phase makes it unstable on the sampled rig; the roll-off takes the gain
+  down there;
 * ``off``: ``u = 0``.
 
 Sign convention.  Every transfer returned here with ``signed=True`` (the
@@ -88,6 +96,11 @@ __all__ = [
     "DISCRETISATION_METHODS",
     "FEEDBACK_SIGN",
     "LAWS",
+    "DEFAULT_LP_RATIO",
+    "LAW_ORDER",
+    "LOWPASS_ZETA",
+    "ROLLED_OFF_LAWS",
+    "SectionCascade",
     "TUNABLE_LAWS",
     "SecondOrderSection",
     "check_law",
@@ -101,14 +114,26 @@ __all__ = [
     "unit_response",
 ]
 
-LAWS: tuple[str, ...] = ("off", "ppf", "rfc")
+LAWS: tuple[str, ...] = ("off", "ppf", "rfc", "rfc_lp")
 """Names of the damping laws (what a damper's ``law`` parameter accepts)."""
 
-TUNABLE_LAWS: tuple[str, ...] = ("ppf", "rfc")
+TUNABLE_LAWS: tuple[str, ...] = ("ppf", "rfc", "rfc_lp")
 """The laws with a controller (all but ``off``): what the tuner and the gain margin take."""
 
-FEEDBACK_SIGN: dict[str, float] = {"off": 0.0, "ppf": 1.0, "rfc": -1.0}
+FEEDBACK_SIGN: dict[str, float] = {"off": 0.0, "ppf": 1.0, "rfc": -1.0, "rfc_lp": -1.0}
 """Sign folded into the signed transfer: ``u = FEEDBACK_SIGN[law] * C(s) y``."""
+
+ROLLED_OFF_LAWS: tuple[str, ...] = ("rfc_lp",)
+"""Laws with a low-pass roll-off, whose corner ``omega_lp`` is a parameter of the law."""
+
+DEFAULT_LP_RATIO: float = 4.0
+"""Default roll-off corner of ``rfc_lp``, ``omega_lp / omega_par`` (two octaves above the mode)."""
+
+LOWPASS_ZETA: float = 1.0 / math.sqrt(2.0)
+"""Damping of the roll-off of ``rfc_lp`` (second-order Butterworth: flat, no peak)."""
+
+LAW_ORDER: dict[str, int] = {"off": 0, "ppf": 2, "rfc": 2, "rfc_lp": 4}
+"""Number of states of each law's realisation."""
 
 DISCRETISATION_METHODS: tuple[str, ...] = ("tustin_prewarp", "tustin", "zoh", "matched")
 """Methods :func:`discretise` knows; ``tustin_prewarp`` is the one used at run time."""
@@ -143,8 +168,11 @@ def to_absolute(
     *,
     gm: float,
     omega_par_hz: float,
-) -> tuple[float, float, float]:
+    lp_ratio: float | None = None,
+) -> tuple[float, ...]:
     """Convert normalised parameters to absolute ones (thesis eqs. 7-9).
+
+    Works on numpy arrays as well (the tuner converts whole grids).
 
     Parameters
     ----------
@@ -158,6 +186,8 @@ def to_absolute(
         Linear gain margin of the damper's voltage-to-voltage loop (V/V).
     omega_par_hz : float
         Parasitic mode frequency in Hz.
+    lp_ratio : float, optional
+        ``omega_lp / omega_par``, the roll-off corner of ``rfc_lp``.
 
     Returns
     -------
@@ -167,8 +197,11 @@ def to_absolute(
         Unchanged.
     omega_c_hz : float
         ``freq_ratio * omega_par_hz`` (Hz).
+    omega_lp_hz : float
+        ``lp_ratio * omega_par_hz`` (Hz); only when ``lp_ratio`` is given.
     """
-    return gain_ratio * gm, zeta_c, freq_ratio * omega_par_hz
+    out = (gain_ratio * gm, zeta_c, freq_ratio * omega_par_hz)
+    return out if lp_ratio is None else (*out, lp_ratio * omega_par_hz)
 
 
 def to_normalised(
@@ -178,7 +211,8 @@ def to_normalised(
     *,
     gm: float,
     omega_par_hz: float,
-) -> tuple[float, float, float]:
+    omega_lp_hz: float | None = None,
+) -> tuple[float, ...]:
     """Convert absolute parameters to normalised ones (inverse of :func:`to_absolute`).
 
     Parameters
@@ -193,24 +227,39 @@ def to_normalised(
         Linear gain margin of the loop (V/V), > 0.
     omega_par_hz : float
         Parasitic mode frequency in Hz, > 0.
+    omega_lp_hz : float, optional
+        Roll-off corner of ``rfc_lp`` in Hz.
 
     Returns
     -------
     gain_ratio, zeta_c, freq_ratio : float
         ``K / gm``, ``zeta_c``, ``omega_c / omega_par``.
+    lp_ratio : float
+        ``omega_lp / omega_par``; only when ``omega_lp_hz`` is given.
     """
     if gm <= 0 or omega_par_hz <= 0:
         raise ValueError("gm and omega_par_hz must be > 0 to normalise")
-    return gain / gm, zeta_c, omega_c_hz / omega_par_hz
+    out = (gain / gm, zeta_c, omega_c_hz / omega_par_hz)
+    return out if omega_lp_hz is None else (*out, omega_lp_hz / omega_par_hz)
+
+
+def _check_lowpass(law: str, omega_lp: object) -> None:
+    if law in ROLLED_OFF_LAWS and omega_lp is None:
+        raise ValueError(f"law {law!r} needs its roll-off corner omega_lp")
 
 
 def unit_response(
-    law: str, zeta_c: np.ndarray, omega_c_rad_s: np.ndarray, w_rad_s: np.ndarray
+    law: str,
+    zeta_c: np.ndarray,
+    omega_c_rad_s: np.ndarray,
+    w_rad_s: np.ndarray,
+    omega_lp_rad_s: np.ndarray | None = None,
 ) -> np.ndarray:
     """Signed unit-gain frequency response ``sigma C1(jw)`` (broadcasting all arguments).
 
     ``C1 = C / K``: PPF ``wc^2 / (s^2 + 2 zeta_c wc s + wc^2)``, RFC
-    ``s^2 / (...)``; ``sigma = FEEDBACK_SIGN[law]``.  The law's response at
+    ``s^2 / (...)``, ``rfc_lp`` RFC times ``wl^2 / (s^2 + sqrt(2) wl s + wl^2)``;
+    ``sigma = FEEDBACK_SIGN[law]``.  The law's response at
     gain ``K`` is ``K * unit_response(...)``.  Vectorised: the tuner evaluates
     it for whole grids of shapes at once.
 
@@ -224,6 +273,8 @@ def unit_response(
         Controller frequency, rad/s.
     w_rad_s : array_like
         Frequencies, rad/s.
+    omega_lp_rad_s : array_like, optional
+        Roll-off corner of ``rfc_lp``, rad/s (required for it, ignored by the others).
 
     Returns
     -------
@@ -231,21 +282,34 @@ def unit_response(
         Complex response, shape of the broadcast arguments.
     """
     check_law(law, TUNABLE_LAWS)
+    _check_lowpass(law, omega_lp_rad_s)
     s = 1j * np.asarray(w_rad_s, dtype=float)
     wc = np.asarray(omega_c_rad_s, dtype=float)
     den = s * s + 2.0 * np.asarray(zeta_c) * wc * s + wc * wc
     num = wc * wc if law == "ppf" else s * s
+    if law in ROLLED_OFF_LAWS:
+        wl = np.asarray(omega_lp_rad_s, dtype=float)
+        return (
+            FEEDBACK_SIGN[law]
+            * (num / den)
+            * (wl * wl / (s * s + 2.0 * LOWPASS_ZETA * wl * s + wl * wl))
+        )
     return FEEDBACK_SIGN[law] * num / den
 
 
 def unit_realisation(
-    law: str, zeta_c: np.ndarray, omega_c_rad_s: np.ndarray
+    law: str,
+    zeta_c: np.ndarray,
+    omega_c_rad_s: np.ndarray,
+    omega_lp_rad_s: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Scaled state-space realisation of the *unsigned* unit-gain law, one per point.
 
     States ``x1 = wc^2 y / den`` and ``x2 = s x1 / wc`` (both of the size of
     ``y`` near ``wc``, which keeps the tuner's closed loops well conditioned).
-    PPF: ``C1 = x1``; RFC: ``s^2 / den = 1 - x1 - 2 zeta_c x2``.
+    PPF: ``C1 = x1``; RFC: ``s^2 / den = 1 - x1 - 2 zeta_c x2``; ``rfc_lp``:
+    the RFC states followed by the roll-off's ``x3 = wl^2 v / den_lp`` and
+    ``x4 = s x3 / wl`` (``v`` the RFC output), ``C1 = x3``.
 
     Parameters
     ----------
@@ -253,17 +317,22 @@ def unit_realisation(
         Damping law.
     zeta_c, omega_c_rad_s : array_like
         (P,) controller damping and frequency (rad/s), or scalars.
+    omega_lp_rad_s : array_like, optional
+        (P,) roll-off corner of ``rfc_lp`` (rad/s).
 
     Returns
     -------
     ac : numpy.ndarray
-        (P, 2, 2) state matrices.
+        (P, n, n) state matrices, ``n = LAW_ORDER[law]``.
     bc, cc : numpy.ndarray
-        (P, 2) input and output vectors.
+        (P, n) input and output vectors.
     dc : numpy.ndarray
         (P,) direct terms.
     """
     check_law(law, TUNABLE_LAWS)
+    _check_lowpass(law, omega_lp_rad_s)
+    if law in ROLLED_OFF_LAWS:
+        return _rolled_off_realisation(law, zeta_c, omega_c_rad_s, omega_lp_rad_s)
     zeta = np.atleast_1d(np.asarray(zeta_c, dtype=float))
     wc = np.broadcast_to(np.asarray(omega_c_rad_s, dtype=float), zeta.shape)
     p = zeta.size
@@ -284,8 +353,33 @@ def unit_realisation(
     return ac, bc, cc, dc
 
 
+def _rolled_off_realisation(law, zeta_c, omega_c_rad_s, omega_lp_rad_s):
+    """RFC (2 scaled states) in series with the Butterworth roll-off (2 scaled states)."""
+    ar, br, cr, dr = unit_realisation("rfc", zeta_c, omega_c_rad_s)
+    p = ar.shape[0]
+    wl = np.broadcast_to(np.asarray(omega_lp_rad_s, dtype=float), (p,))
+    ac = np.zeros((p, 4, 4))
+    ac[:, :2, :2] = ar
+    ac[:, 2, 3] = wl
+    ac[:, 3, 2] = -wl
+    ac[:, 3, 3] = -2.0 * LOWPASS_ZETA * wl
+    ac[:, 3, :2] = wl[:, None] * cr  # x4' gets wl * v, v = cr x_rfc + dr y
+    bc = np.zeros((p, 4))
+    bc[:, :2] = br
+    bc[:, 3] = wl * dr
+    cc = np.zeros((p, 4))
+    cc[:, 2] = 1.0
+    return ac, bc, cc, np.zeros(p)
+
+
 def continuous_coefficients(
-    law: str, gain: float, zeta_c: float, omega_c_hz: float, *, signed: bool = True
+    law: str,
+    gain: float,
+    zeta_c: float,
+    omega_c_hz: float,
+    *,
+    signed: bool = True,
+    omega_lp_hz: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Numerator and denominator of the continuous law, highest power first.
 
@@ -297,25 +391,60 @@ def continuous_coefficients(
         Absolute parameters (V/V, -, Hz).
     signed : bool, optional
         Fold the feedback sign in (default), see the module docstring.
+    omega_lp_hz : float, optional
+        Roll-off corner of ``rfc_lp`` (Hz).
 
     Returns
     -------
     num, den : numpy.ndarray
-        Length-3 coefficient arrays of ``s^2, s, 1``.
+        Coefficient arrays, highest power first: length 3 (``s^2, s, 1``), or
+        5 for ``rfc_lp`` (the product of its two second-order factors).
     """
     check_law(law)
+    _check_lowpass(law, omega_lp_hz)
+    if law in ROLLED_OFF_LAWS:
+        num, den = np.array([1.0]), np.array([1.0])
+        for n, d in _factors(law, gain, zeta_c, omega_c_hz, omega_lp_hz, signed):
+            num, den = np.polymul(num, n), np.polymul(den, d)
+        return num, den
     wc = 2.0 * math.pi * omega_c_hz
     den = np.array([1.0, 2.0 * zeta_c * wc, wc * wc])
     sign = FEEDBACK_SIGN[law] if signed else (0.0 if law == "off" else 1.0)
-    if law == "rfc":
+    if law in ("rfc", "rfc_lp"):
         num = np.array([gain, 0.0, 0.0])
     else:  # ppf, and off (sign 0)
         num = np.array([0.0, 0.0, gain * wc * wc])
     return sign * num, den
 
 
+def _factors(
+    law: str,
+    gain: float,
+    zeta_c: float,
+    omega_c_hz: float,
+    omega_lp_hz: float | None,
+    signed: bool,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The law as second-order factors ``(num, den)`` (length 3 each, ``s^2, s, 1``)."""
+    if law not in ROLLED_OFF_LAWS:
+        return [continuous_coefficients(law, gain, zeta_c, omega_c_hz, signed=signed)]
+    sign = FEEDBACK_SIGN[law] if signed else 1.0
+    wc = 2.0 * math.pi * omega_c_hz
+    wl = 2.0 * math.pi * float(omega_lp_hz)  # type: ignore[arg-type]
+    return [
+        (sign * np.array([gain, 0.0, 0.0]), np.array([1.0, 2.0 * zeta_c * wc, wc * wc])),
+        (np.array([0.0, 0.0, wl * wl]), np.array([1.0, 2.0 * LOWPASS_ZETA * wl, wl * wl])),
+    ]
+
+
 def continuous_tf(
-    law: str, gain: float, zeta_c: float, omega_c_hz: float, *, signed: bool = True
+    law: str,
+    gain: float,
+    zeta_c: float,
+    omega_c_hz: float,
+    *,
+    signed: bool = True,
+    omega_lp_hz: float | None = None,
 ) -> control.TransferFunction:
     """Continuous law as a python-control transfer function.
 
@@ -333,14 +462,22 @@ def continuous_tf(
     control.TransferFunction
         ``C_signed(s)`` (or ``C(s)`` with ``signed=False``); zero for ``off``.
     """
-    num, den = continuous_coefficients(law, gain, zeta_c, omega_c_hz, signed=signed)
+    num, den = continuous_coefficients(
+        law, gain, zeta_c, omega_c_hz, signed=signed, omega_lp_hz=omega_lp_hz
+    )
     if law == "off":
         return control.tf([0.0], [1.0])
     return control.tf(num, den)
 
 
 def continuous_ss(
-    law: str, gain: float, zeta_c: float, omega_c_hz: float, *, signed: bool = True
+    law: str,
+    gain: float,
+    zeta_c: float,
+    omega_c_hz: float,
+    *,
+    signed: bool = True,
+    omega_lp_hz: float | None = None,
 ) -> control.StateSpace:
     """Continuous law as a python-control state-space system.
 
@@ -363,7 +500,8 @@ def continuous_ss(
     check_law(law)
     if law == "off":
         return control.ss([], [], [], [[0.0]])
-    ac, bc, cc, dc = unit_realisation(law, zeta_c, 2.0 * math.pi * omega_c_hz)
+    wl = None if omega_lp_hz is None else 2.0 * math.pi * omega_lp_hz
+    ac, bc, cc, dc = unit_realisation(law, zeta_c, 2.0 * math.pi * omega_c_hz, wl)
     k = (FEEDBACK_SIGN[law] if signed else 1.0) * gain
     return control.ss(ac[0], bc[0][:, None], k * cc[0][None, :], [[k * dc[0]]])
 
@@ -436,6 +574,62 @@ class SecondOrderSection:
         return control.tf(list(self.b), list(self.a), self.dt)
 
 
+@dataclass(frozen=True)
+class SectionCascade:
+    """Discrete second-order sections in series (the law ``rfc_lp``).
+
+    Parameters
+    ----------
+    sections : tuple of SecondOrderSection
+        The sections, in signal order.
+    sample_rate_hz : float
+        Sample rate.
+    """
+
+    sections: tuple[SecondOrderSection, ...]
+    sample_rate_hz: float
+
+    @property
+    def dt(self) -> float:
+        """Sample period in seconds."""
+        return 1.0 / self.sample_rate_hz
+
+    @property
+    def is_zero(self) -> bool:
+        """Whether the cascade outputs zero whatever the input."""
+        return any(sec.is_zero for sec in self.sections)
+
+    @property
+    def b(self) -> tuple[float, ...]:
+        """Numerator of the whole cascade (coefficients of ``1, z^-1, ...``)."""
+        out = np.array([1.0])
+        for sec in self.sections:
+            out = np.polymul(out, sec.b)
+        return tuple(float(v) for v in out)
+
+    @property
+    def a(self) -> tuple[float, ...]:
+        """Denominator of the whole cascade, ``a[0] == 1``."""
+        out = np.array([1.0])
+        for sec in self.sections:
+            out = np.polymul(out, sec.a)
+        return tuple(float(v) for v in out)
+
+    def frequency_response(self, f_hz: np.ndarray | float) -> np.ndarray:
+        """Evaluate the product of the sections' responses at ``f_hz``."""
+        out = np.ones_like(np.asarray(f_hz, dtype=float), dtype=complex)
+        for sec in self.sections:
+            out = out * sec.frequency_response(f_hz)
+        return out
+
+    def to_control(self) -> control.TransferFunction:
+        """Return the cascade as a discrete python-control transfer function."""
+        out = control.tf([1.0], [1.0], self.dt)
+        for sec in self.sections:
+            out = out * sec.to_control()
+        return out
+
+
 def _bilinear(num: np.ndarray, den: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
     """Substitute ``s = k (z - 1) / (z + 1)`` in a second-order ratio.
 
@@ -465,12 +659,13 @@ def discretise(
     *,
     method: str = "tustin_prewarp",
     signed: bool = True,
-) -> SecondOrderSection:
+    omega_lp_hz: float | None = None,
+) -> SecondOrderSection | SectionCascade:
     """Discretise a damping law for a sample rate.
 
     Parameters
     ----------
-    law : {'off', 'ppf', 'rfc'}
+    law : {'off', 'ppf', 'rfc', 'rfc_lp'}
         Damping law.
     gain, zeta_c, omega_c_hz : float
         Absolute parameters (V/V, -, Hz); ``omega_c_hz`` must be below the
@@ -486,13 +681,19 @@ def discretise(
         gain, for RFC).
     signed : bool, optional
         Fold the feedback sign in (default).
+    omega_lp_hz : float, optional
+        Roll-off corner of ``rfc_lp`` (Hz, below Nyquist).
 
     Returns
     -------
-    SecondOrderSection
-        The section.
+    SecondOrderSection or SectionCascade
+        The section; for ``rfc_lp`` the cascade RFC section -> roll-off
+        section, both mapped with the same bilinear constant (pre-warped at
+        ``omega_c``: the cascade is the Tustin map of the whole law, exact at
+        ``omega_c``; Tustin methods only).
     """
     check_law(law)
+    _check_lowpass(law, omega_lp_hz)
     if method not in DISCRETISATION_METHODS:
         raise ValueError(f"method must be one of {DISCRETISATION_METHODS}, got {method!r}")
     if law == "off":
@@ -502,6 +703,23 @@ def discretise(
         raise ValueError(f"omega_c_hz must be in (0, {nyquist:g}), got {omega_c_hz:g}")
     dt = 1.0 / sample_rate_hz
     wc = 2.0 * math.pi * omega_c_hz
+    if law in ROLLED_OFF_LAWS:
+        if not 0.0 < float(omega_lp_hz) < nyquist:  # type: ignore[arg-type]
+            raise ValueError(f"omega_lp_hz must be in (0, {nyquist:g}), got {omega_lp_hz:g}")
+        if method not in ("tustin_prewarp", "tustin"):
+            raise ValueError(f"law {law!r} is discretised by Tustin only, got method {method!r}")
+        k = wc / math.tan(wc * dt / 2.0) if method == "tustin_prewarp" else 2.0 / dt
+        sections = []
+        for num, den in _factors(law, gain, zeta_c, omega_c_hz, omega_lp_hz, signed):
+            bz, az = _bilinear(num, den, k)
+            sections.append(
+                SecondOrderSection(
+                    tuple(float(v) for v in bz),  # type: ignore[arg-type]
+                    tuple(float(v) for v in az),  # type: ignore[arg-type]
+                    float(sample_rate_hz),
+                )
+            )
+        return SectionCascade(tuple(sections), float(sample_rate_hz))
     num, den = continuous_coefficients(law, gain, zeta_c, omega_c_hz, signed=signed)
     if method in ("tustin_prewarp", "tustin"):
         k = wc / math.tan(wc * dt / 2.0) if method == "tustin_prewarp" else 2.0 / dt

@@ -13,6 +13,9 @@ Lyapunov / eigenvalue routes accurate on this lightly damped model (DESIGN.md se
 
 Everything here is vectorised over grid points ``P``:
 
+Every function takes ``omega_lp`` (rad/s), the roll-off corner of the law ``rfc_lp`` (ignored by
+PPF and RFC).
+
 * :func:`closed_loop_batch` stacks the closed-loop ``(A, B, C, D)`` of F -> z1 for all points.
   The piezo feed-through makes the RFC loop algebraic (``u = D_c y``, ``y = ... + D_yu u``); it is
   resolved exactly with ``E = (I - D_c D_yu)^-1``.
@@ -251,22 +254,32 @@ def sub_plant(
 # -- closed loop ---------------------------------------------------------------------------------
 
 
-def closed_loop_batch(sp: SubPlant, law: str, gain: np.ndarray, zeta: np.ndarray, wc: np.ndarray):
+def closed_loop_batch(
+    sp: SubPlant,
+    law: str,
+    gain: np.ndarray,
+    zeta: np.ndarray,
+    wc: np.ndarray,
+    omega_lp: float | np.ndarray | None = None,
+):
     """Closed-loop F -> z1 realisations with both dampers closed, for every point.
 
     Parameters
     ----------
     sp : SubPlant
         The sub-plant.
-    law : {'ppf', 'rfc'}
+    law : {'ppf', 'rfc', 'rfc_lp'}
         Law (its feedback sign is folded in).
     gain, zeta, wc : numpy.ndarray
         (P,) absolute gain K (V/V), damping, controller frequency (rad/s).
+    omega_lp : numpy.ndarray, optional
+        (P,) roll-off corner of ``rfc_lp`` (rad/s).
 
     Returns
     -------
     a : numpy.ndarray
-        (P, m, m) state matrices, ``m = n + 4`` (plant, damper A, damper B).
+        (P, m, m) state matrices, ``m = n + 2 nc`` (plant, damper A, damper B; ``nc`` the
+        law's order).
     b, c : numpy.ndarray
         (P, m) input (F) and output (z1) vectors.
     d : numpy.ndarray
@@ -278,10 +291,13 @@ def closed_loop_batch(sp: SubPlant, law: str, gain: np.ndarray, zeta: np.ndarray
     gain = np.atleast_1d(np.asarray(gain, dtype=float))
     zeta = np.broadcast_to(np.asarray(zeta, dtype=float), gain.shape)
     wc = np.broadcast_to(np.asarray(wc, dtype=float), gain.shape)
+    if omega_lp is not None:
+        omega_lp = np.broadcast_to(np.asarray(omega_lp, dtype=float), gain.shape)
     p = gain.size
     n = sp.n_states
     sign = FEEDBACK_SIGN[law]
-    ac1, bc1, cc1, dc1 = unit_realisation(law, zeta, wc)
+    ac1, bc1, cc1, dc1 = unit_realisation(law, zeta, wc, omega_lp)
+    nc = ac1.shape[1]
     kd = sign * gain * dc1  # (P,) scalar D of each damper
     b_f, b_u = sp.b[:, 0], sp.b[:, 1:]
     c_z, c_y = sp.c[0], sp.c[1:]
@@ -292,21 +308,21 @@ def closed_loop_batch(sp: SubPlant, law: str, gain: np.ndarray, zeta: np.ndarray
     well_posed = np.abs(det) > 1e-9
     safe = np.where(well_posed, 1.0, 0.0)
     e = np.linalg.inv(eye2[None] - (kd * safe)[:, None, None] * d_yu[None])  # (P,2,2)
-    # damper output matrix (P,2,4): u = cc_full xc + kd y
-    cc_full = np.zeros((p, 2, 4))
-    cc_full[:, 0, 0:2] = (sign * gain)[:, None] * cc1
-    cc_full[:, 1, 2:4] = (sign * gain)[:, None] * cc1
-    bc_full = np.zeros((p, 4, 2))
-    bc_full[:, 0:2, 0] = bc1
-    bc_full[:, 2:4, 1] = bc1
-    ac_full = np.zeros((p, 4, 4))
-    ac_full[:, 0:2, 0:2] = ac1
-    ac_full[:, 2:4, 2:4] = ac1
+    # damper output matrix (P,2,2nc): u = cc_full xc + kd y
+    cc_full = np.zeros((p, 2, 2 * nc))
+    cc_full[:, 0, 0:nc] = (sign * gain)[:, None] * cc1
+    cc_full[:, 1, nc : 2 * nc] = (sign * gain)[:, None] * cc1
+    bc_full = np.zeros((p, 2 * nc, 2))
+    bc_full[:, 0:nc, 0] = bc1
+    bc_full[:, nc : 2 * nc, 1] = bc1
+    ac_full = np.zeros((p, 2 * nc, 2 * nc))
+    ac_full[:, 0:nc, 0:nc] = ac1
+    ac_full[:, nc : 2 * nc, nc : 2 * nc] = ac1
     # u = E (cc xc + kd C_y x + kd D_yF F);  y = E (C_y x + D_yF F + D_yu cc xc)
     e_cy = np.einsum("pij,jn->pin", e, c_y)  # (P,2,n)
     e_cc = np.einsum("pij,pjk->pik", e, cc_full)  # (P,2,4)
     e_dyf = np.einsum("pij,j->pi", e, d_yf)  # (P,2)
-    m = n + 4
+    m = n + 2 * nc
     a = np.empty((p, m, m))
     a[:, :n, :n] = sp.a[None] + kd[:, None, None] * np.einsum("ni,pik->pnk", b_u, e_cy)
     a[:, :n, n:] = np.einsum("ni,pik->pnk", b_u, e_cc)
@@ -449,6 +465,7 @@ def inv_ms_batch(
     *,
     refine_iterations: int = 30,
     refine_below: float | None = None,
+    omega_lp: float | None = None,
 ):
     """``1/Ms = min_w |1 + L(jw)|`` of the chosen loop for every point (model source).
 
@@ -494,6 +511,7 @@ def inv_ms_batch(
         refine_iterations=refine_iterations,
         refine_below=refine_below,
         structured=False,
+        omega_lp=omega_lp,
     )
 
 
@@ -510,6 +528,7 @@ def inv_ms_grid(
     refine_below: float | None = None,
     structured: bool = True,
     chunk_elements: int = 2_000_000,
+    omega_lp: float | None = None,
 ):
     """:func:`inv_ms_batch` on a product grid: gains (nK,) x shapes (nS,) -> arrays (nK, nS).
 
@@ -541,7 +560,7 @@ def inv_ms_grid(
         step = max(1, chunk_elements // f.size)
         for lo in range(0, ns, step):
             hi = min(lo + step, ns)
-            c1 = law_response(law, zeta[lo:hi, None], wc[lo:hi, None], w[None])  # (s, nf)
+            c1 = law_response(law, zeta[lo:hi, None], wc[lo:hi, None], w[None], omega_lp)
             q11 = c1 * g[0, 0][None] if loop == "a" else None
             for ik, kv in enumerate(gains):
                 if q11 is not None:
@@ -558,7 +577,9 @@ def inv_ms_grid(
         step = max(1, chunk_elements // f.size)
         for lo in range(0, kk.size, step):
             hi = min(lo + step, kk.size)
-            cs = kk[lo:hi, None] * law_response(law, zz[lo:hi, None], ww[lo:hi, None], w[None])
+            cs = kk[lo:hi, None] * law_response(
+                law, zz[lo:hi, None], ww[lo:hi, None], w[None], omega_lp
+            )
             dist = loop_distance(
                 loop, cs, g[0, 0][None], g[0, 1][None], g[1, 0][None], g[1, 1][None]
             )
@@ -572,7 +593,7 @@ def inv_ms_grid(
             a_f = f[np.maximum(i - 1, 0)]
             b_f = f[np.minimum(i + 1, f.size - 1)]
             best_v, best_f = _golden(
-                sp, law, loop, kk[sel], zz[sel], ww[sel], a_f, b_f, refine_iterations
+                sp, law, loop, kk[sel], zz[sel], ww[sel], a_f, b_f, refine_iterations, omega_lp
             )
             better = best_v < inv_ms[sel]
             inv_ms[sel] = np.where(better, best_v, inv_ms[sel])
@@ -580,13 +601,13 @@ def inv_ms_grid(
     return inv_ms.reshape(out_shape), f_at.reshape(out_shape)
 
 
-def _golden(sp, law, loop, gain, zeta, wc, a_f, b_f, iterations):
+def _golden(sp, law, loop, gain, zeta, wc, a_f, b_f, iterations, omega_lp=None):
     """Vectorised golden-section minimisation of the loop distance over [a_f, b_f]."""
     ratio = (math.sqrt(5.0) - 1.0) / 2.0
 
     def value(fq: np.ndarray, m: np.ndarray) -> np.ndarray:
         g = sp.yu_response_per_point(fq)
-        cs = gain[m] * law_response(law, zeta[m], wc[m], 2 * math.pi * fq)
+        cs = gain[m] * law_response(law, zeta[m], wc[m], 2 * math.pi * fq, omega_lp)
         return loop_distance(loop, cs, g[:, 0, 0], g[:, 0, 1], g[:, 1, 0], g[:, 1, 1])
 
     everyone = np.arange(gain.size)
@@ -624,6 +645,7 @@ def inv_ms_from_response(
     loop: str = "a",
     *,
     chunk_elements: int = 3_000_000,
+    omega_lp: float | None = None,
 ):
     """``1/Ms`` on given response data ``g_yu`` (2, 2, nf) at ``freq_hz`` (FRD source; no
     refinement between data points).  Returns ``(inv_ms, f_at)`` like :func:`inv_ms_batch`."""
@@ -639,7 +661,9 @@ def inv_ms_from_response(
     step = max(1, chunk_elements // f.size)
     for lo in range(0, p, step):
         hi = min(lo + step, p)
-        cs = gain[lo:hi, None] * law_response(law, zeta[lo:hi, None], wc[lo:hi, None], w[None])
+        cs = gain[lo:hi, None] * law_response(
+            law, zeta[lo:hi, None], wc[lo:hi, None], w[None], omega_lp
+        )
         dist = loop_distance(
             loop, cs, g_yu[0, 0][None], g_yu[0, 1][None], g_yu[1, 0][None], g_yu[1, 1][None]
         )
@@ -671,6 +695,7 @@ def closed_loop_f_z1(
     wc: np.ndarray,
     *,
     chunk_elements: int = 4_000_000,
+    omega_lp: float | None = None,
 ) -> np.ndarray:
     """Closed-loop F -> z1 response (P, nf) from 3x3 response data (both dampers closed).
 
@@ -689,6 +714,8 @@ def closed_loop_f_z1(
     step = max(1, chunk_elements // max(w.size, 1))
     for lo in range(0, gain.size, step):
         hi = min(lo + step, gain.size)
-        c = gain[lo:hi, None] * law_response(law, zeta[lo:hi, None], wc[lo:hi, None], w[None])
+        c = gain[lo:hi, None] * law_response(
+            law, zeta[lo:hi, None], wc[lo:hi, None], w[None], omega_lp
+        )
         out[lo:hi] = gzf + c * (a1 + c * a2) / (1.0 - c * (tr - c * dd))
     return out

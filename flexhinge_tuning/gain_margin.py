@@ -27,15 +27,20 @@ from flexhinge_control.resonant import TUNABLE_LAWS, check_law, unit_response
 
 
 def unit_law_response(
-    law: str, zeta_c: float, omega_c_hz: float, freq_hz: np.ndarray
+    law: str,
+    zeta_c: float,
+    omega_c_hz: float,
+    freq_hz: np.ndarray,
+    omega_lp_hz: float | None = None,
 ) -> np.ndarray:
     """Frequency response of the law with unit gain, sign folded in (``sigma C1(jw)``), in Hz.
 
     :func:`flexhinge_control.resonant.unit_response` with its frequencies given in Hz.
     """
     check_law(law, TUNABLE_LAWS)
+    wl = None if omega_lp_hz is None else 2 * math.pi * omega_lp_hz
     return unit_response(
-        law, zeta_c, 2 * math.pi * omega_c_hz, 2 * math.pi * np.asarray(freq_hz, dtype=float)
+        law, zeta_c, 2 * math.pi * omega_c_hz, 2 * math.pi * np.asarray(freq_hz, dtype=float), wl
     )
 
 
@@ -46,6 +51,7 @@ def loop_gain_margin(
     omega_c_hz: float,
     f_max_hz: float = 20_000.0,
     n_points: int = 200_000,
+    omega_lp_hz: float | None = None,
 ) -> tuple[float, float]:
     """Smallest destabilising gain of the damper loop, and the frequency where it acts.
 
@@ -54,7 +60,7 @@ def loop_gain_margin(
     plant_response : callable
         ``G(freq_hz) -> complex ndarray``: the leafspring's voltage-to-voltage response
         (e.g. ``lambda f: model.frequency_response(deg, f)[3, 2]``).  Must accept ``f = 0``.
-    law : {'ppf', 'rfc'}
+    law : {'ppf', 'rfc', 'rfc_lp'}
         The damping law (its feedback sign is part of the loop).
     zeta_c, omega_c_hz : float
         Controller damping and frequency.
@@ -63,6 +69,8 @@ def loop_gain_margin(
     n_points : int
         Log-spaced grid points between 0.01 Hz and ``f_max_hz`` (crossings are refined by
         linear interpolation of the imaginary part).
+    omega_lp_hz : float, optional
+        Roll-off corner of ``rfc_lp`` (Hz).
 
     Returns
     -------
@@ -72,7 +80,9 @@ def loop_gain_margin(
         Frequency of the destabilising crossing (0 for the DC point).
     """
     f = np.concatenate([[0.0], np.geomspace(0.01, f_max_hz, n_points)])
-    return gain_margin_from_samples(f, plant_response(f), law, zeta_c, omega_c_hz)
+    return gain_margin_from_samples(
+        f, plant_response(f), law, zeta_c, omega_c_hz, omega_lp_hz=omega_lp_hz
+    )
 
 
 def gain_margin_from_samples(
@@ -81,6 +91,8 @@ def gain_margin_from_samples(
     law: str,
     zeta_c: float,
     omega_c_hz: float,
+    *,
+    omega_lp_hz: float | None = None,
 ) -> tuple[float, float]:
     """The same definition as :func:`loop_gain_margin`, on sampled response data.
 
@@ -109,7 +121,7 @@ def gain_margin_from_samples(
         Frequency of the destabilising crossing (0 for the DC point, nan if none).
     """
     f = np.asarray(freq_hz, dtype=float)
-    loop = unit_law_response(law, zeta_c, omega_c_hz, f) * np.asarray(response)
+    loop = unit_law_response(law, zeta_c, omega_c_hz, f, omega_lp_hz) * np.asarray(response)
     candidates: list[tuple[float, float]] = []
     start = 0
     if f[0] == 0.0:

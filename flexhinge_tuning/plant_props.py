@@ -99,6 +99,7 @@ def model_gain_margin(
     reference: tuple[float, float] = GM_REFERENCE_SHAPE,
     corners: tuple[tuple[float, float], ...] = (),
     f_max_hz: float = 20_000.0,
+    lp_ratio: float | None = None,
 ) -> GainMargin:
     """Leafspring-A gain margin from a model response ``response(f_hz) -> V1a->V1b``.
 
@@ -116,14 +117,25 @@ def model_gain_margin(
         Shapes over which the spread is evaluated (coarser search).
     f_max_hz : float
         Highest frequency searched.
+    lp_ratio : float, optional
+        Roll-off corner of ``rfc_lp``, ``omega_lp / omega_par``.
     """
     zr, wr = reference
-    gm, f_at = loop_gain_margin(response, law, zr, wr * omega_par_hz, f_max_hz=f_max_hz)
+    f_lp = None if lp_ratio is None else lp_ratio * omega_par_hz
+    gm, f_at = loop_gain_margin(
+        response, law, zr, wr * omega_par_hz, f_max_hz=f_max_hz, omega_lp_hz=f_lp
+    )
     spread = math.nan
     if corners and math.isfinite(gm):
         vals = [
             loop_gain_margin(
-                response, law, z, w * omega_par_hz, f_max_hz=f_max_hz, n_points=40_000
+                response,
+                law,
+                z,
+                w * omega_par_hz,
+                f_max_hz=f_max_hz,
+                n_points=40_000,
+                omega_lp_hz=f_lp,
             )[0]
             for z, w in corners
         ]
@@ -257,12 +269,25 @@ def frd_gain_margin(
     *,
     dc_gain: float | None = None,
     reference: tuple[float, float] = GM_REFERENCE_SHAPE,
+    lp_ratio: float | None = None,
 ) -> GainMargin:
     """Leafspring-A gain margin from V1a -> V1b FRF data (same definition as the model's).
 
     PPF: the DC point (``dc_gain`` or :func:`frd_dc_gain`) together with the in-band crossings.
     RFC: raises :class:`TuningInputError` (its crossing lies above any identification band).
+    ``rfc_lp`` (roll-off corner ``lp_ratio * omega_par``): the crossings inside the data, which
+    must then reach up to where the rolled-off loop crosses (near Nyquist on the rig).
     """
+    if law == "rfc_lp":
+        zr, wr = reference
+        f = np.asarray(freq_hz, dtype=float)
+        g = np.asarray(response)
+        ok = np.isfinite(g) & (f > 0)
+        f_lp = None if lp_ratio is None else lp_ratio * omega_par_hz
+        gm, f_at = gain_margin_from_samples(
+            f[ok], g[ok], law, zr, wr * omega_par_hz, omega_lp_hz=f_lp
+        )
+        return GainMargin(float(gm), float(f_at), law, zr, wr, math.nan, "FRF data")
     if law == "rfc":
         raise TuningInputError(
             "the RFC gain margin of leafspring A is set far above the identification band (by "

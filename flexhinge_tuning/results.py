@@ -94,6 +94,7 @@ class PointEvaluation:
     inv_ms_hz: dict[str, float]
     ms_loop: str
     ms_min: float
+    lp_ratio: float | None = None
 
     @property
     def h2_reduction(self) -> float:
@@ -112,7 +113,7 @@ class PointEvaluation:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
-        out = {k: v for k, v in self.__dict__.items()}
+        out = {k: v for k, v in self.__dict__.items() if k != "lp_ratio" or v is not None}
         out["h2_reduction_pct"] = 100.0 * self.h2_reduction
         out["peak_reduction_db"] = self.peak_reduction_db
         out["feasible"] = self.feasible
@@ -141,6 +142,8 @@ class TuningResult:
         The optimum evaluated at every deflection.
     elapsed_s : float
         Wall time of the search.
+    lp_ratio : float or None
+        Roll-off corner ``omega_lp / omega_par`` of ``rfc_lp`` (``None`` for the other laws).
     """
 
     law: str
@@ -156,6 +159,7 @@ class TuningResult:
     elapsed_s: float
     source: Any = field(default=None, repr=False)
     notes: tuple[str, ...] = ()
+    lp_ratio: float | None = None
 
     @property
     def deflections(self) -> tuple[float, ...]:
@@ -191,4 +195,5 @@ class TuningResult:
             "elapsed_s": self.elapsed_s,
             "n_evaluations": self.n_evaluations,
             "notes": list(self.notes),
+            **({} if self.lp_ratio is None else {"lp_ratio": self.lp_ratio}),
         }

@@ -67,7 +67,7 @@ class ModelSource:
         self.gm_reference = gm_reference
         self._gm_override = gm
         self._plants: dict[float, SubPlant] = {}
-        self._props: dict[tuple[float, str], PlantProperties] = {}
+        self._props: dict[tuple[float, str, float | None], PlantProperties] = {}
 
     def _check_deflection(self, deg: float) -> float:
         lo, hi = self.model.deflection_range_deg
@@ -91,10 +91,13 @@ class ModelSource:
         full = self.model.frequency_response(deg, np.asarray(freq_hz, dtype=float))
         return full[np.ix_([1, 3, 4], [1, 2, 3])]
 
-    def properties(self, deg: float, law: str, corners=()) -> PlantProperties:
-        """``omega_par`` and ``gm`` at a deflection for a law (cached)."""
+    def properties(
+        self, deg: float, law: str, corners=(), lp_ratio: float | None = None
+    ) -> PlantProperties:
+        """``omega_par`` and ``gm`` at a deflection for a law (cached); ``lp_ratio`` is the
+        roll-off corner of ``rfc_lp`` (its gm depends on it)."""
         deg = self._check_deflection(deg)
-        key = (deg, law)
+        key = (deg, law, lp_ratio)
         if key not in self._props:
             fpar = float(self.model.parasitic_frequency_hz(deg))
             sp = self.sub_plant(deg)
@@ -111,6 +114,7 @@ class ModelSource:
                     reference=self.gm_reference,
                     corners=tuple(corners),
                     f_max_hz=f_max,
+                    lp_ratio=lp_ratio,
                 )
             if not (math.isfinite(gm.value) and gm.value > 0):
                 raise TuningInputError(
@@ -205,7 +209,7 @@ class FrdSource:
         self._fpar = dict(omega_par_hz or {})
         self._data = {float(k): v for k, v in data.items()}
         self._blocks: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        self._props: dict[tuple[float, str], PlantProperties] = {}
+        self._props: dict[tuple[float, str, float | None], PlantProperties] = {}
 
     def _key(self, deg: float) -> float:
         for k in self._data:
@@ -246,10 +250,12 @@ class FrdSource:
         wt[idx[1:]] += 0.5 * dw
         return wt
 
-    def properties(self, deg: float, law: str, corners=()) -> PlantProperties:
+    def properties(
+        self, deg: float, law: str, corners=(), lp_ratio: float | None = None
+    ) -> PlantProperties:
         """``omega_par`` and ``gm`` from the data (gm for RFC must be given)."""
         k = self._key(deg)
-        key = (k, law)
+        key = (k, law, lp_ratio)
         if key not in self._props:
             f, g = self.block(k)
             fpar = self._pick(self._fpar, k)
@@ -259,7 +265,14 @@ class FrdSource:
             if given is not None:
                 gm = GainMargin(float(given), math.nan, law, *GM_REFERENCE_SHAPE, math.nan, "given")
             else:
-                gm = frd_gain_margin(f, g[1, 1], law, float(fpar), dc_gain=self._pick(self._dc, k))
+                gm = frd_gain_margin(
+                    f,
+                    g[1, 1],
+                    law,
+                    float(fpar),
+                    dc_gain=self._pick(self._dc, k),
+                    lp_ratio=lp_ratio,
+                )
             if not (math.isfinite(gm.value) and gm.value > 0):
                 raise TuningInputError(
                     f"gain margin from the FRF data at {k:g} deg is {gm.value}; pass gm explicitly"

@@ -42,7 +42,13 @@ from typing import Any, TextIO
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from flexhinge_control.resonant import TUNABLE_LAWS, check_law, to_absolute
+from flexhinge_control.resonant import (
+    DEFAULT_LP_RATIO,
+    ROLLED_OFF_LAWS,
+    TUNABLE_LAWS,
+    check_law,
+    to_absolute,
+)
 from flexhinge_tuning.closed_loop import (
     LOOPS,
     closed_loop_batch,
@@ -87,6 +93,25 @@ def _check_law(law: str) -> str:
     return check_law(law, TUNABLE_LAWS, TuningInputError)
 
 
+def _lp_ratio(law: str, lp_ratio: float | None) -> float | None:
+    """The roll-off corner ``omega_lp / omega_par`` a law uses (``None``: no roll-off)."""
+    if law not in ROLLED_OFF_LAWS:
+        return None
+    value = DEFAULT_LP_RATIO if lp_ratio is None else float(lp_ratio)
+    if not (math.isfinite(value) and value > 0):
+        raise TuningInputError(f"lp_ratio must be > 0, got {lp_ratio!r}")
+    return value
+
+
+def _omega_lp(lp: float | None, omega_par_hz: float) -> float | None:
+    """Roll-off corner in rad/s (thesis-style normalisation, like ``omega_c``)."""
+    if lp is None:
+        return None
+    return (
+        2 * math.pi * to_absolute(1.0, 0.0, 1.0, gm=1.0, omega_par_hz=omega_par_hz, lp_ratio=lp)[3]
+    )
+
+
 # -- progress ----------------------------------------------------------------------------------
 
 
@@ -119,6 +144,7 @@ def _peak_model(
     fpar: float,
     law: str | None = None,
     point: tuple[float, float, float] | None = None,
+    omega_lp: float | None = None,
 ) -> tuple[float, float]:
     """Largest |F -> z1| (dB) in [0.5, 2] omega_par: dense grid then a bounded optimiser."""
 
@@ -129,7 +155,10 @@ def _peak_model(
         if law is None or point is None:
             return np.abs(g[0, 0])
         k, z, wc = point
-        return np.abs(closed_loop_f_z1(g, f, law, np.array([k]), np.array([z]), np.array([wc]))[0])
+        h = closed_loop_f_z1(
+            g, f, law, np.array([k]), np.array([z]), np.array([wc]), omega_lp=omega_lp
+        )
+        return np.abs(h[0])
 
     f = np.geomspace(0.5 * fpar, 2.0 * fpar, 3000)
     m = mag(f)
@@ -151,17 +180,32 @@ def _h2_frd(h: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return np.sqrt(np.sum(np.abs(h) ** 2 * weights, axis=-1) / math.pi)
 
 
-def _inv_ms_all(src, deg, law, k, z, wc) -> tuple[dict[str, float], dict[str, float]]:
+def _inv_ms_all(
+    src, deg, law, k, z, wc, omega_lp=None
+) -> tuple[dict[str, float], dict[str, float]]:
     vals, freqs = {}, {}
     for loop in LOOPS:
         if src.kind == "model":
             v, fa = inv_ms_batch(
-                src.sub_plant(deg), law, np.array([k]), np.array([z]), np.array([wc]), loop
+                src.sub_plant(deg),
+                law,
+                np.array([k]),
+                np.array([z]),
+                np.array([wc]),
+                loop,
+                omega_lp=omega_lp,
             )
         else:
             f, g = src.block(deg)
             v, fa = inv_ms_from_response(
-                g[1:, 1:], f, law, np.array([k]), np.array([z]), np.array([wc]), loop
+                g[1:, 1:],
+                f,
+                law,
+                np.array([k]),
+                np.array([z]),
+                np.array([wc]),
+                loop,
+                omega_lp=omega_lp,
             )
         vals[loop], freqs[loop] = float(v[0]), float(fa[0])
     return vals, freqs
@@ -175,6 +219,7 @@ def evaluate(
     *,
     ms_loop: str = "a",
     ms_min: float = 0.3,
+    lp_ratio: float | None = None,
 ) -> PointEvaluation:
     """Evaluate one normalised parameter point at one deflection.
 
@@ -182,7 +227,7 @@ def evaluate(
     ----------
     source : ModelSource, FrdSource or anything :func:`as_source` accepts
         The plant.
-    law : {'ppf', 'rfc'}
+    law : {'ppf', 'rfc', 'rfc_lp'}
         Law.
     params : sequence of 3 float
         ``(K/gm, zeta_c, omega_c/omega_par)``.
@@ -190,6 +235,9 @@ def evaluate(
         Deflection.
     ms_loop, ms_min : str, float
         Which loop's 1/Ms decides feasibility, and the bound.
+    lp_ratio : float, optional
+        Roll-off corner of ``rfc_lp``, ``omega_lp / omega_par`` (default
+        :data:`~flexhinge_control.resonant.DEFAULT_LP_RATIO`); ignored by the other laws.
 
     Returns
     -------
@@ -206,12 +254,14 @@ def evaluate(
     if len(params) != 3:
         raise TuningInputError(f"params must be (K/gm, zeta_c, omega_c/omega_par), got {params}")
     r, z, q = (float(v) for v in params)
-    props = src.properties(deflection_deg, law)
+    lp = _lp_ratio(law, lp_ratio)
+    props = src.properties(deflection_deg, law, lp_ratio=lp)
     deg = props.deflection_deg
     fpar, gm = props.omega_par_hz, props.gm.value
     k, _, fc = to_absolute(r, z, q, gm=gm, omega_par_hz=fpar)
     wc = 2 * math.pi * fc
-    inv_ms, inv_ms_hz = _inv_ms_all(src, deg, law, k, z, wc)
+    wl = _omega_lp(lp, fpar)
+    inv_ms, inv_ms_hz = _inv_ms_all(src, deg, law, k, z, wc, wl)
     common: dict[str, Any] = dict(
         deflection_deg=deg,
         law=law,
@@ -226,10 +276,13 @@ def evaluate(
         inv_ms_hz=inv_ms_hz,
         ms_loop=ms_loop,
         ms_min=ms_min,
+        lp_ratio=lp,
     )
     if src.kind == "model":
         sp = src.sub_plant(deg)
-        a, b, c, d, ok = closed_loop_batch(sp, law, np.array([k]), np.array([z]), np.array([wc]))
+        a, b, c, d, ok = closed_loop_batch(
+            sp, law, np.array([k]), np.array([z]), np.array([wc]), omega_lp=wl
+        )
         h2, max_re, _ = h2_batch(a, b, c, d)
         stable = bool(ok[0] and max_re[0] < 0)
         h2_cl = float(h2[0])
@@ -237,7 +290,7 @@ def evaluate(
         h2_open = h2_lyapunov(sp.a, sp.b[:, 0], sp.c[0])
         pk_o, f_o = _peak_model(src, deg, fpar)
         if stable:
-            pk_c, f_c = _peak_model(src, deg, fpar, law, (k, z, wc))
+            pk_c, f_c = _peak_model(src, deg, fpar, law, (k, z, wc), wl)
         else:
             pk_c, f_c = math.inf, math.nan
         return PointEvaluation(
@@ -255,7 +308,7 @@ def evaluate(
         )
     f, g = src.block(deg)
     wts = src.h2_weights(deg)
-    h = closed_loop_f_z1(g, f, law, np.array([k]), np.array([z]), np.array([wc]))[0]
+    h = closed_loop_f_z1(g, f, law, np.array([k]), np.array([z]), np.array([wc]), omega_lp=wl)[0]
     h2_cl = float(_h2_frd(h, wts))
     h2_open = float(_h2_frd(g[0, 0], wts))
     band = (0.5 * fpar, 2.0 * fpar)
@@ -282,10 +335,13 @@ def closed_loop_response(
     params: Sequence[float] | None,
     deflection_deg: float,
     freq_hz: np.ndarray | None = None,
+    *,
+    lp_ratio: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """F -> z1 with both dampers closed (``law=None``: open loop): ``(freq_hz, H)``.
 
-    For an FRF source ``freq_hz`` is ignored (the data frequencies are used).
+    For an FRF source ``freq_hz`` is ignored (the data frequencies are used); ``lp_ratio`` is
+    the roll-off corner of ``rfc_lp``.
     """
     src = as_source(source)
     if src.kind == "model":
@@ -295,11 +351,14 @@ def closed_loop_response(
         f, g = src.block(deflection_deg)
     if law is None or params is None:
         return f, g[0, 0].copy()
-    props = src.properties(deflection_deg, _check_law(law))
+    lp = _lp_ratio(_check_law(law), lp_ratio)
+    props = src.properties(deflection_deg, law, lp_ratio=lp)
     r, z, q = (float(v) for v in params)
     k, _, fc = to_absolute(r, z, q, gm=props.gm.value, omega_par_hz=props.omega_par_hz)
     wc = 2 * math.pi * fc
-    return f, closed_loop_f_z1(g, f, law, np.array([k]), np.array([z]), np.array([wc]))[0]
+    wl = _omega_lp(lp, props.omega_par_hz)
+    h = closed_loop_f_z1(g, f, law, np.array([k]), np.array([z]), np.array([wc]), omega_lp=wl)
+    return f, h[0]
 
 
 # -- the search --------------------------------------------------------------------------------
@@ -317,10 +376,12 @@ def _search(
     done0: int,
     total: int,
     chunk: int,
+    lp: float | None = None,
 ) -> DeflectionSearch:
-    props = src.properties(deg, law, corners=grid.window_corners())
+    props = src.properties(deg, law, corners=grid.window_corners(), lp_ratio=lp)
     deg = props.deflection_deg
     fpar, gm = props.omega_par_hz, props.gm.value
+    wl = _omega_lp(lp, fpar)
     kr, zz, wr = grid.points()
     k, _, fc = to_absolute(kr, zz, wr, gm=gm, omega_par_hz=fpar)
     wc = 2 * math.pi * fc
@@ -339,7 +400,7 @@ def _search(
         h2_open = h2_lyapunov(sp.a, sp.b[:, 0], sp.c[0])
         for lo in range(0, p, chunk):
             hi = min(lo + chunk, p)
-            a, b, c, d, ok = closed_loop_batch(sp, law, k[lo:hi], zz[lo:hi], wc[lo:hi])
+            a, b, c, d, ok = closed_loop_batch(sp, law, k[lo:hi], zz[lo:hi], wc[lo:hi], omega_lp=wl)
             h, max_re, nf = h2_batch(a, b, c, d)
             n_fallback += nf
             st = ok & (max_re < 0)
@@ -349,7 +410,14 @@ def _search(
                 progress(done0 + int(0.75 * hi), total, f"{label}: H2")
         ns = grid.shape[1] * grid.shape[2]
         inv_ms, _ = inv_ms_grid(
-            sp, law, k[::ns], zz[:ns], wc[:ns], ms_loop, refine_below=1.25 * ms_min + 0.05
+            sp,
+            law,
+            k[::ns],
+            zz[:ns],
+            wc[:ns],
+            ms_loop,
+            refine_below=1.25 * ms_min + 0.05,
+            omega_lp=wl,
         )
         inv_ms = inv_ms.ravel()
     else:
@@ -358,11 +426,11 @@ def _search(
         h2_open = float(_h2_frd(g[0, 0], wts))
         for lo in range(0, p, chunk):
             hi = min(lo + chunk, p)
-            hcl = closed_loop_f_z1(g, f, law, k[lo:hi], zz[lo:hi], wc[lo:hi])
+            hcl = closed_loop_f_z1(g, f, law, k[lo:hi], zz[lo:hi], wc[lo:hi], omega_lp=wl)
             h2[lo:hi] = _h2_frd(hcl, wts)
             if progress:
                 progress(done0 + int(0.75 * hi), total, f"{label}: H2 (FRF)")
-        inv_ms, _ = inv_ms_from_response(g[1:, 1:], f, law, k, zz, wc, ms_loop)
+        inv_ms, _ = inv_ms_from_response(g[1:, 1:], f, law, k, zz, wc, ms_loop, omega_lp=wl)
         bad = ~np.isfinite(h2)
         stable[bad] = False
         h2[bad] = math.inf
@@ -412,6 +480,7 @@ def tune(
     region_tol: float = 0.02,
     progress: ProgressCallback | None = None,
     chunk: int = 1500,
+    lp_ratio: float | None = None,
 ) -> TuningResult:
     """Tune a damping law by the thesis' grid search.
 
@@ -420,7 +489,7 @@ def tune(
     source : ModelSource, FrdSource, str, pathlib.Path, PlantModel or mapping
         The plant: a model (calibration name / file / object) or FRF data per deflection
         (mapping deflection -> 5x4 ``FrequencyResponseData``).
-    law : {'ppf', 'rfc'}
+    law : {'ppf', 'rfc', 'rfc_lp'}
         Law to tune.
     deflections : sequence of float
         Deflections (deg) searched; the optimum is the mean of their minimisers.
@@ -437,6 +506,10 @@ def tune(
         ``progress(done, total, message)`` (e.g. :func:`text_progress`).
     chunk : int
         Grid points per batch.
+    lp_ratio : float, optional
+        For ``rfc_lp``: its roll-off corner ``omega_lp / omega_par``, held fixed during the
+        search (default :data:`~flexhinge_control.resonant.DEFAULT_LP_RATIO`); ``gm`` is taken
+        with the roll-off in the loop.  Ignored by the other laws.
 
     Returns
     -------
@@ -459,6 +532,7 @@ def tune(
         grid = Grid()
     elif not isinstance(grid, Grid):
         grid = Grid(n=grid)
+    lp = _lp_ratio(law, lp_ratio)
     degs = [float(d) for d in deflections]
     if not degs:
         raise TuningInputError("tune needs at least one deflection")
@@ -479,11 +553,12 @@ def tune(
                 j * grid.size,
                 total,
                 chunk,
+                lp,
             )
         )
     optimum = tuple(float(np.mean([s.minimiser[i] for s in searches])) for i in range(3))
     evaluations = tuple(
-        evaluate(src, law, optimum, s.deflection_deg, ms_loop=ms_loop, ms_min=ms_min)
+        evaluate(src, law, optimum, s.deflection_deg, ms_loop=ms_loop, ms_min=ms_min, lp_ratio=lp)
         for s in searches
     )
     notes: list[str] = []
@@ -521,4 +596,5 @@ def tune(
         elapsed_s=time.perf_counter() - t0,
         source=src,
         notes=tuple(notes),
+        lp_ratio=lp,
     )

@@ -114,6 +114,8 @@ def test_damper_declaration_is_complete() -> None:
         "omega_par_hz",
         "gain",
         "omega_c_hz",
+        "lp_ratio",
+        "omega_lp_hz",
         "output_min_v",
         "output_max_v",
         "transition_s",

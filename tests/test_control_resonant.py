@@ -50,7 +50,7 @@ def test_continuous_laws_match_thesis_equations() -> None:
             rtol=1e-10,
         )
     assert abs(continuous_tf("off", gain, zeta, fc)(s[0])) == 0.0
-    assert FEEDBACK_SIGN == {"off": 0.0, "ppf": 1.0, "rfc": -1.0}
+    assert FEEDBACK_SIGN == {"off": 0.0, "ppf": 1.0, "rfc": -1.0, "rfc_lp": -1.0}
     # thesis: -90 deg at wc for PPF (as C), +90 deg for RFC (as C)
     at_wc = 1j * wc
     assert np.angle(continuous_tf("ppf", 1, zeta, fc)(at_wc), deg=True) == pytest.approx(-90)

@@ -144,3 +144,95 @@ def test_same_law_names_everywhere() -> None:
         damper_params.validate({"law": "lqr"}, FS)
     with pytest.raises(ValueError, match="law must be one of 'off', 'ppf', 'rfc'"):
         resonant.discretise("lqr", 1.0, 0.1, 50.0, FS)
+
+
+# -- the rolled-off RFC (rfc_lp), known to the damper, the tuner and the gain margin ------------
+
+
+def _rfc_lp_settings(lp_ratio: float = 4.0) -> damper_params.DamperSettings:
+    return damper_params.validate(
+        {
+            "law": "rfc_lp",
+            "gain_ratio": 0.5,
+            "zeta_c": 0.09,
+            "freq_ratio": 1.25,
+            "lp_ratio": lp_ratio,
+            "gm": GM,
+            "omega_par_hz": OMEGA_PAR_HZ,
+            "output_min_v": -1e4,
+            "output_max_v": 1e4,
+        },
+        FS,
+    )
+
+
+def test_running_rfc_lp_damper_matches_continuous_law() -> None:
+    """The damper runs RFC followed by the Butterworth roll-off at lp_ratio * omega_par: its
+    measured response equals the one continuous law within the Tustin warping bound, exactly
+    at omega_c, and rolls off (unlike RFC) above the corner."""
+    settings = _rfc_lp_settings()
+    gain, zeta_c, fc, f_lp = resonant.to_absolute(
+        0.5, 0.09, 1.25, gm=GM, omega_par_hz=OMEGA_PAR_HZ, lp_ratio=4.0
+    )
+    assert settings.effective_parameters() == (gain, zeta_c, fc)
+    assert settings.effective_omega_lp_hz == f_lp == 4.0 * OMEGA_PAR_HZ
+    wc, wl = 2 * math.pi * fc, 2 * math.pi * f_lp
+    for f_hz in (5.0, 20.0, fc, 80.0, 100.0):
+        law = gain * closed_loop.law_response("rfc_lp", zeta_c, wc, 2 * math.pi * f_hz, wl)
+        measured = _measured_gain(Damper(settings), f_hz)
+        x = math.pi * max(f_hz, f_lp) / FS
+        assert abs(measured / law - 1.0) < 2 * (1 - x / math.tan(x)) + 1e-6, (f_hz, measured, law)
+        if f_hz == fc:
+            assert abs(measured / law - 1.0) < 1e-6
+    # above the corner the rolled-off law falls as 1/f^2 while RFC stays at K
+    rfc = damper_params.merge(settings, {"law": "rfc"})
+    high = 600.0
+    ratio = abs(_measured_gain(Damper(settings), high)) / abs(_measured_gain(Damper(rfc), high))
+    assert ratio < (f_lp / high) ** 2 * 1.5
+
+
+def test_rfc_lp_parameters_are_checked_and_converted() -> None:
+    """lp_ratio is normalised like freq_ratio, refused beyond Nyquist, and converts."""
+    with pytest.raises(damper_params.ParameterError, match="lp_ratio"):
+        _rfc_lp_settings(lp_ratio=30.0)  # 30 * 41 Hz > 1 kHz
+    absolute = damper_params.convert(_rfc_lp_settings(), "absolute")
+    assert absolute.omega_lp_hz == 4.0 * OMEGA_PAR_HZ
+    assert damper_params.convert(absolute, "normalised").lp_ratio == pytest.approx(4.0, rel=1e-15)
+
+
+def test_tuner_and_gain_margin_take_rfc_lp() -> None:
+    """tune(law='rfc_lp') searches with the roll-off in the loop: its gm is the gain margin of
+    the rolled-off law, and its closed loop (H2, stability) is the one python-control builds
+    from an independent formulation of the law (RFC tf times the Butterworth tf)."""
+    import control as ct
+
+    from flexhinge_plant.plant_model import load_model
+    from flexhinge_tuning.closed_loop import h2_lyapunov
+    from flexhinge_tuning.verification.crosscheck import damper_block
+
+    result = tuning.tune("model", "rfc_lp", (8.5,), 3, lp_ratio=5.0)
+    assert result.lp_ratio == 5.0 and result.to_dict()["lp_ratio"] == 5.0
+    e = result.evaluations[0]
+    model = load_model("model")
+    fpar = model.parasitic_frequency_hz(8.5)
+    poles = result.source.sub_plant(8.5).poles
+    gm, _ = gain_margin.loop_gain_margin(  # the reference shape, as for RFC
+        lambda f: model.frequency_response(8.5, f)[3, 2],
+        "rfc_lp",
+        0.255,
+        2.0 * fpar,
+        f_max_hz=max(20_000.0, 20.0 * float(np.abs(poles).max()) / (2 * math.pi)),
+        omega_lp_hz=5.0 * fpar,
+    )
+    assert e.gm == pytest.approx(gm, rel=1e-12)
+    assert e.gm != pytest.approx(tuning.evaluate("model", "rfc", result.optimum, 8.5).gm, rel=0.1)
+    wc, wl = 2 * math.pi * e.omega_c_hz, 2 * math.pi * 5.0 * fpar
+    law = ct.tf([e.gain, 0, 0], [1, 2 * e.zeta * wc, wc**2]) * ct.tf(
+        [wl**2], [1, math.sqrt(2) * wl, wl**2]
+    )
+    cl = ct.feedback(model.state_space(8.5), damper_block(law), sign=-1)
+    f_z1 = ct.ss(cl.A, cl.B[:, [1]], cl.C[[1], :], cl.D[[1], [1]])
+    stable = bool(np.max(ct.poles(f_z1).real) < 0)
+    assert e.stable is stable
+    if stable:
+        assert h2_lyapunov(f_z1.A, f_z1.B[:, 0], f_z1.C[0]) == pytest.approx(e.h2, rel=1e-6)
