@@ -9,7 +9,8 @@ used as they are: the law is defined there only.
 The performance channel is F -> z1.  Only the 3x3 sub-plant ``[F, V1a, V2a] -> [z1, V1b, V2b]``
 matters; it is put in a well-conditioned real modal realisation (2x2 blocks per mode, each mode
 scaled so that its input and output gains have equal norms), which is what makes the
-Lyapunov / eigenvalue routes accurate on this lightly damped model (DESIGN.md section 8).
+Lyapunov / eigenvalue routes accurate on this lightly damped model (docs/architecture.md,
+"Tuning").
 
 Everything here is vectorised over grid points ``P``:
 

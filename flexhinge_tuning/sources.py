@@ -120,7 +120,7 @@ class ModelSource:
                 raise TuningInputError(
                     f"the leafspring-A gain margin for {law.upper()} at {deg:g} deg is "
                     f"{gm.value}: K/gm is undefined (an RFC loop needs actuator-channel lag in "
-                    "the model, DESIGN.md section 8); pass gm explicitly"
+                    "the model, docs/architecture.md, Tuning); pass gm explicitly"
                 )
             self._props[key] = PlantProperties(deg, fpar, gm)
         return self._props[key]

@@ -1,6 +1,6 @@
 """The thesis' tuning method for the PPF / RFC dampers, made precise (pure numerics, no rclpy).
 
-Method (thesis section "Optimal parameter tuning", DESIGN.md section 8):
+Method (thesis section "Optimal parameter tuning", docs/architecture.md, "Tuning"):
 
 * **Loop.** Identical laws on leafsprings A and B (``V1a = C_s V1b``, ``V2a = C_s V2b``, signs as
   in :mod:`flexhinge_control.resonant`); performance channel F -> z1 with both dampers closed.

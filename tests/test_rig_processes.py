@@ -144,10 +144,13 @@ def test_a_killed_damper_is_detected_and_its_actuator_zeroed_while_the_rest_runs
             while "v1a" not in rig.plant.gate.lost:
                 assert time.monotonic() - killed_at < 10 * timeout_s + 5, "loss never detected"
                 time.sleep(0.01)
-            time.sleep(1.0)
+            # The rest of the graph keeps running: 500 more steps arrive (how fast is the
+            # business of benchmarks/loop_rate.py, not of this test).
             steps_after = rig.plant.step
-            time.sleep(0.5)
-            assert rig.plant.step > steps_after + 500  # the rest of the graph keeps running
+            deadline = time.monotonic() + 60
+            while rig.plant.step <= steps_after + 500:
+                assert time.monotonic() < deadline, f"the loop stopped at step {rig.plant.step}"
+                time.sleep(0.05)
         finally:
             rig.stop_background()
             if damper.poll() is None:
@@ -184,14 +187,30 @@ def test_a_node_process_stops_cleanly_on_a_signal(sig):
         start_new_session=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
+    lines: list[str] = []
+    designed = threading.Event()
+
+    def read_output() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+            if "PID designed" in line:
+                designed.set()
+
+    reader = threading.Thread(target=read_output, daemon=True)
+    reader.start()
     try:
-        time.sleep(3.0)  # designed and spinning
+        # Signal once the node is designed and spinning (a loaded machine takes a while to
+        # import numpy/scipy; a signal during the imports would test the interpreter, not us).
+        assert designed.wait(timeout=120), "".join(lines)
+        time.sleep(0.5)
         os.killpg(proc.pid, sig) if sig == signal.SIGINT else proc.send_signal(sig)
-        output = proc.communicate(timeout=30)[0]
+        proc.wait(timeout=30)
+        reader.join(timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    output = "".join(lines)
     assert proc.returncode == 0, output
     assert "PID designed" in output and "Traceback" not in output
 
