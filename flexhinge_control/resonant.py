@@ -101,6 +101,7 @@ __all__ = [
     "LOWPASS_ZETA",
     "ROLLED_OFF_LAWS",
     "SectionCascade",
+    "THESIS_LAWS",
     "TUNABLE_LAWS",
     "SecondOrderSection",
     "check_law",
@@ -122,6 +123,9 @@ TUNABLE_LAWS: tuple[str, ...] = ("ppf", "rfc", "rfc_lp")
 
 FEEDBACK_SIGN: dict[str, float] = {"off": 0.0, "ppf": 1.0, "rfc": -1.0, "rfc_lp": -1.0}
 """Sign folded into the signed transfer: ``u = FEEDBACK_SIGN[law] * C(s) y``."""
+
+THESIS_LAWS: tuple[str, ...] = ("ppf", "rfc")
+"""The thesis' two laws (the experiment and the per-leafspring search take these)."""
 
 ROLLED_OFF_LAWS: tuple[str, ...] = ("rfc_lp",)
 """Laws with a low-pass roll-off, whose corner ``omega_lp`` is a parameter of the law."""

@@ -38,7 +38,12 @@ from typing import Any
 
 import numpy as np
 
-from flexhinge_control.resonant import FEEDBACK_SIGN, unit_realisation
+from flexhinge_control.resonant import (
+    FEEDBACK_SIGN,
+    THESIS_LAWS,
+    check_law,
+    unit_realisation,
+)
 from flexhinge_tuning import closed_loop as cl
 from flexhinge_tuning.errors import TuningInputError
 from flexhinge_tuning.plant_props import (
@@ -593,8 +598,7 @@ def tune_per_leafspring(
     PerLeafspringResult
     """
     t0 = time.perf_counter()
-    if law not in cl._LAW_INDEX:
-        raise TuningInputError(f"law must be one of {tuple(cl._LAW_INDEX)}, got {law!r}")
+    check_law(law, THESIS_LAWS, TuningInputError)
     if grid_n < 2:
         raise TuningInputError(f"grid_n must be >= 2, got {grid_n}")
     if not 0 <= ms_min < 1:

@@ -356,8 +356,8 @@ def test_random_requests_only_raise_parameter_error(
             assert current.as_params() == before
             continue
         accepted += 1
-        for key, value in request.items():
-            assert getattr(new, key) == value
+        for key, value in request.items():  # as the mechanism converts typed text ("1.0")
+            assert getattr(new, key) == specs[key].convert(value)
         current = new
     assert accepted > 20 and rejected > 200
 
