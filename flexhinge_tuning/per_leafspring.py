@@ -38,7 +38,12 @@ from typing import Any
 
 import numpy as np
 
-from flexhinge_control.resonant import FEEDBACK_SIGN
+from flexhinge_control.resonant import (
+    FEEDBACK_SIGN,
+    THESIS_LAWS,
+    check_law,
+    unit_realisation,
+)
 from flexhinge_tuning import closed_loop as cl
 from flexhinge_tuning.errors import TuningInputError
 from flexhinge_tuning.plant_props import (
@@ -97,7 +102,7 @@ def pair_closed_loop_batch(sp: cl.SubPlant, law: str, gain, zeta, wc):
     gain, zeta, wc = (np.asarray(v, dtype=float).reshape(-1, 2) for v in (gain, zeta, wc))
     p, n = gain.shape[0], sp.n_states
     sign = FEEDBACK_SIGN[law]
-    parts = [cl._unit_controller(law, zeta[:, i], wc[:, i]) for i in range(2)]
+    parts = [unit_realisation(law, zeta[:, i], wc[:, i]) for i in range(2)]
     nc = parts[0][0].shape[1]
     ac = np.zeros((p, 2 * nc, 2 * nc))
     bc = np.zeros((p, 2 * nc, 2))
@@ -593,8 +598,7 @@ def tune_per_leafspring(
     PerLeafspringResult
     """
     t0 = time.perf_counter()
-    if law not in cl._LAW_INDEX:
-        raise TuningInputError(f"law must be one of {tuple(cl._LAW_INDEX)}, got {law!r}")
+    check_law(law, THESIS_LAWS, TuningInputError)
     if grid_n < 2:
         raise TuningInputError(f"grid_n must be >= 2, got {grid_n}")
     if not 0 <= ms_min < 1:

@@ -14,8 +14,8 @@ import scipy.linalg
 from flexhinge_control.resonant import continuous_ss
 from flexhinge_tuning import closed_loop as cl
 from flexhinge_tuning import per_leafspring as pl
-from flexhinge_tuning.simulate import model_frd
 from flexhinge_tuning.tuning import FrdSource, ModelSource
+from flexhinge_tuning.verification.simulate import model_frd
 
 DEG = 8.5
 
