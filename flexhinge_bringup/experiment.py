@@ -46,6 +46,8 @@ class IdentRecord:
     applied: dict[int, tuple[float, ...]]
     definitions: list[dict[str, Any]]
     faults: set[int] = field(default_factory=set)
+    #: why the plant tripped during the run (the bag's custom data ``plant_fault``), or ""
+    trip_cause: str = ""
 
 
 def read_ident_bag(path: str | Path) -> IdentRecord:
@@ -83,6 +85,7 @@ def read_ident_bag(path: str | Path) -> IdentRecord:
                 record.applied.setdefault(step, tuple(values[:4]))
         for _, msg in reader.decoded_messages(["/ident/excitation_definition"]):
             record.definitions.append(json.loads(msg.data))
+        record.trip_cause = reader.info().custom_data.get("plant_fault", "")
     finally:
         reader.close()
     return record
@@ -369,6 +372,7 @@ def run_experiment(
         model = load_model("model")
         measured: list[MeasuredDeflection] = []
         stability: dict[str, dict[float, bool]] = {}
+        trip_causes: dict[str, dict[float, str]] = {}  # law -> deflection -> why it tripped
         for law, result in results.items():
             gain_ratio, zeta_c, freq_ratio = (float(v) for v in result.optimum)
             stability[law] = {}
@@ -410,6 +414,8 @@ def run_experiment(
                 )
                 stable = not record.faults and not session.plant.fault
                 stability[law][deg] = stable
+                if not stable:
+                    trip_causes.setdefault(law, {})[deg] = record.trip_cause or session.plant.fault
                 closed = frf_at_each_deflection(record, fs)[deg] if stable else None
                 measured.append(
                     MeasuredDeflection(
@@ -423,7 +429,7 @@ def run_experiment(
                 )
                 log(
                     f"  {law.upper()} at {deg:4.1f} deg: "
-                    + ("stable" if stable else f"UNSTABLE: {session.plant.fault}")
+                    + ("stable" if stable else f"UNSTABLE: {trip_causes[law][deg]}")
                 )
                 for damper in ("damper_a", "damper_b"):
                     session.set(damper, law="off")
@@ -445,6 +451,7 @@ def run_experiment(
             f"{d:g}": {"omega_par_hz": p[0], "gm_ppf": p[1]} for d, p in props.items()
         },
         "stable_on_rig": {law: {f"{d:g}": s for d, s in v.items()} for law, v in stability.items()},
+        "trip_causes": {law: {f"{d:g}": c for d, c in v.items()} for law, v in trip_causes.items()},
         "elapsed_s": time.monotonic() - t0,
     }
     path = out / "report.json"
@@ -464,7 +471,9 @@ def run_experiment(
     ]
     for deg, (f_par, gm) in props.items():
         flags = [
-            "stable" if stability[law][deg] else "**UNSTABLE** (plant tripped)"
+            "stable"
+            if stability[law][deg]
+            else f"**UNSTABLE** (tripped: {trip_causes.get(law, {}).get(deg) or 'cause unknown'})"
             for law in ("ppf", "rfc")
         ]
         lines.append(f"| {deg:g} | {f_par:.2f} | {gm:.2f} | {flags[0]} | {flags[1]} |")

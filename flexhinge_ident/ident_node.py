@@ -22,7 +22,10 @@ One run:
    answering sample ``k``, wait until settled, play the periodic chirp, publish its definition on
    ``/ident/excitation_definition``;
 5. record a short tail, finish the bag, restore ``required_commands``, the dampers and the setpoint,
-   and shut down (exit code 0, or 1 with the reason if the run failed).
+   and shut down (exit code 0, or 1 with the reason if the run failed).  A sample flagged
+   ``STATUS_FAULT`` (the plant tripped, e.g. an unstable closed loop) ends the run there: no chirp
+   is played into a tripped rig, and the bag's custom data ``plant_fault`` says why (the cause
+   from the plant's diagnostics).
 
 A progress line on stderr shows the phase, the deflection, the chirp period and the bag.  SIGINT /
 SIGTERM finish the bag at once and restore the graph as in step 5 (`IdentNode.stop_requested`);
@@ -41,6 +44,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from flexhinge_msgs.msg import Excitation, SensorSample
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
@@ -127,6 +131,15 @@ class IdentNode(Node):
         )
         self.create_subscription(
             SensorSample, topics.SENSORS.name, self._on_sample, topics.SENSORS.qos(mode), raw=True
+        )
+        #: why the plant tripped during the run ("" while it has not)
+        self.trip = ""
+        self._plant_fault = ""  # the plant's last reported fault (its diagnostics)
+        self.create_subscription(
+            DiagnosticArray,
+            topics.DIAGNOSTICS.name,
+            self._on_diagnostics,
+            topics.DIAGNOSTICS.qos(),
         )
         self.recorder = BagRecorder(self, s.record)
         self._param_clients: dict[str, AsyncParameterClient] = {}
@@ -456,6 +469,24 @@ class IdentNode(Node):
         self._last_answer = self._excitation_codec.encode(sec, nanosec, step, *values)
         self._publish_excitation(self._last_answer)
 
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        plant = self._client(self.settings.plant_node).remote_node_name.lstrip("/")
+        for status in msg.status:
+            if status.name.startswith(f"{plant}:"):
+                values = {kv.key: kv.value for kv in status.values}
+                self._plant_fault = values.get("fault", "")
+                if self.trip and self._plant_fault and self.trip.startswith("unknown"):
+                    self.trip = self._plant_fault
+
+    def _tripped(self, step: int) -> None:
+        """The plant is in fault: no chirp into a tripped rig; record why, end the run."""
+        self.trip = self._plant_fault or "unknown (the plant's diagnostics did not say yet)"
+        self.get_logger().warning(
+            f"the plant tripped at step {step}: {self.trip}; ending the run (the bag keeps why)"
+        )
+        self.state = "tail"
+        self._tail_left = max(1, round(_TAIL_S * self.chirp.sample_rate_hz))
+
     def _on_sample(self, data: bytes) -> None:
         sec, nanosec, step, status, theta, *_ = self._sensor_codec.decode(data)
         if step == self._last_step:
@@ -466,6 +497,8 @@ class IdentNode(Node):
         if self.state == "sync" and status & SensorSample.STATUS_WAITS_FOR_EXCITATION:
             self._start_recording(from_step=step)  # the plant is paced by this node from here
             self._run()
+        if self.state == "run" and status & SensorSample.STATUS_FAULT:
+            self._tripped(step)
         if self.state != "run" or self.sequence is None:
             if self.state == "tail":
                 self._tail_left -= 1
@@ -525,6 +558,8 @@ class IdentNode(Node):
             )
         if self.failure:
             self.writer.set_custom_data("failure", self.failure)
+        if self.trip:
+            self.writer.set_custom_data("plant_fault", self.trip)
         line = self.recorder.status_line()
         self.recorder.stop()
         self._print(f"bag {self.writer.path}: {line}", final=True)
@@ -645,8 +680,8 @@ class IdentNode(Node):
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of the node (``flexhinge-ident`` builds its arguments).
 
-    Returns 0 after a completed run, 1 if the run failed or was interrupted, 2 for bad
-    parameters.
+    Returns 0 after a completed run, 1 if the run failed, was interrupted or ended early
+    because the plant tripped, 2 for bad parameters.
     """
     made: list[IdentNode] = []
 
@@ -658,6 +693,13 @@ def main(args: Sequence[str] | None = None) -> int:
     code = spin_nodes(make, args)
     if code == 0 and made and made[0].failure:
         print(f"flexhinge-ident: {made[0].failure}", file=sys.stderr)
+        return 1
+    if code == 0 and made and made[0].trip:
+        print(
+            f"flexhinge-ident: the plant tripped ({made[0].trip}): the run ended early; the bag "
+            "is complete and says why (custom data plant_fault)",
+            file=sys.stderr,
+        )
         return 1
     return code
 

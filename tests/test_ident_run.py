@@ -410,3 +410,41 @@ def test_an_identification_run_in_lockstep_is_repeatable_bit_for_bit(tmp_path):
         common = sorted(set(a) & set(b))
         assert len(common) > 2000, topic
         assert [a[k] for k in common] == [b[k] for k in common], topic
+
+
+def test_a_plant_that_trips_during_the_run_ends_it_and_the_bag_says_why(tmp_path):
+    bag = tmp_path / "tripped"
+    with ComposedRig() as rig:
+        rig.set("plant", max_steps=0)
+        rig.spin_in_background()
+        ident = _start_ident(bag, deflections="0,2.8,5.7")
+        _read_until(ident, "exciting F, period 2/6")
+        plant = ParamClient("/plant", timeout_s=20.0)
+        try:  # the hinge now "exceeds" the piezo trip limit: the plant trips at once
+            assert plant.set([("piezo_trip_v", 1e-6)]) == (True, "")
+            tripped_at = time.monotonic()
+            rest = ident.stderr.read()
+            ident.stderr.close()
+            code = ident.wait(timeout=60)
+            ended_s = time.monotonic() - tripped_at
+            assert plant.set([("piezo_trip_v", 100.0)]) == (True, "")
+            required = plant.get(["required_commands"])["required_commands"]
+        finally:
+            plant.close()
+        cause = rig.plant.fault
+        rig.stop_background()
+    assert "beyond the trip limit" in cause
+    assert code == 1, rest
+    assert "the plant tripped" in rest and "V1b" in rest, rest
+    assert ended_s < 10.0  # not the remaining 15 s of rig time of chirps into a tripped rig
+    assert required == "torque,force,v1a,v2a"  # restored as after any run
+    data = _read(bag)
+    recorded = data["custom"]["plant_fault"]
+    assert recorded.startswith(cause.split(" (step")[0]), (recorded, cause)
+    (d,) = data["definitions"]  # the chirp at 0 deg only
+    assert d["deflection_deg"] == 0.0
+    trip_step = int(cause.rsplit("(step ", 1)[1].rstrip(")"))
+    excitation = data["series"]["/rig/excitation"]
+    after = [excitation[k] for k in excitation if k > trip_step + 1]
+    assert after and not np.any(after)  # nothing played into the tripped rig
+    print(f"tripped: '{recorded}', run ended {ended_s:.2f} s after the trip")
