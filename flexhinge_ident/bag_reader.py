@@ -10,21 +10,36 @@ rebuilds it), the ``ros2`` profile, ``ros2msg`` schemas and ``cdr`` messages.  E
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
+from mcap.records import Chunk, ChunkIndex, Message
+from mcap.stream_reader import breakup_chunk
 
 from flexhinge_ident import metadata as meta
 from flexhinge_ident.bag_errors import BagError
 
-__all__ = ["MCAP_MAGIC", "BagInfo", "BagMessage", "BagReader", "TopicInfo", "check_mcap_file"]
+__all__ = [
+    "MCAP_MAGIC",
+    "BadChunk",
+    "BagInfo",
+    "BagMessage",
+    "BagReader",
+    "TopicInfo",
+    "check_mcap_file",
+]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _READ_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, OSError)
+#: what a damaged chunk raises: the decompressors' own errors (zstandard.ZstdError,
+#: lz4's RuntimeError) besides the mcap library's
+_CHUNK_ERRORS = (*_READ_ERRORS, RuntimeError, zstandard.ZstdError)
 
 
 @dataclass(frozen=True)
@@ -61,6 +76,27 @@ class BagInfo:
     def duration_ns(self) -> int:
         """Span from the first to the last message."""
         return max(0, self.end_ns - self.start_ns) if self.message_count else 0
+
+
+@dataclass(frozen=True)
+class BadChunk:
+    """A chunk of an MCAP file that cannot be read (its messages are lost to the reader)."""
+
+    file: Path
+    number: int  # 1-based, in file order
+    of: int
+    index: ChunkIndex
+    reason: str
+
+    def describe(self) -> str:
+        """One line: which chunk, where, what is wrong with it, what it held."""
+        i = self.index
+        return (
+            f"chunk {self.number} of {self.of} (bytes {i.chunk_start_offset}.."
+            f"{i.chunk_start_offset + i.chunk_length}, log times {i.message_start_time}.."
+            f"{i.message_end_time} ns, {i.compression or 'uncompressed'}) is damaged: "
+            f"{self.reason}"
+        )
 
 
 @dataclass(frozen=True)
@@ -293,23 +329,62 @@ class BagReader:
 
     # -- messages ----------------------------------------------------------------------------
 
-    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-        """The messages in file (= recording) order, optionally of some topics only."""
-        wanted = None if topics is None else list(topics)
-        try:
-            for schema, channel, message in self._reader.iter_messages(
-                topics=wanted, log_time_order=False
+    def messages(
+        self,
+        topics: Iterable[str] | None = None,
+        on_bad_chunk: Callable[[BadChunk], None] | None = None,
+    ) -> Iterator[BagMessage]:
+        """The messages in file (= recording) order, optionally of some topics only.
+
+        Parameters
+        ----------
+        topics : iterable of str, optional
+            Topics to read (default all).
+        on_bad_chunk : callable, optional
+            Called with a `BadChunk` for each chunk that cannot be read (corrupt compressed
+            data, a CRC mismatch); its messages are skipped and reading goes on.  Without it a
+            bad chunk raises `BagError`.
+        """
+        summary = self._summary
+        wanted = None if topics is None else set(topics)
+        channels = {
+            cid: (c.topic, summary.schemas[c.schema_id].name if c.schema_id else "")
+            for cid, c in summary.channels.items()
+            if wanted is None or c.topic in wanted
+        }
+        indexes = sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
+        for number, index in enumerate(indexes, 1):
+            if wanted is not None and not any(
+                cid in channels for cid in index.message_index_offsets
             ):
-                yield BagMessage(
-                    channel.topic,
-                    schema.name if schema is not None else "",
-                    message.log_time,
-                    message.publish_time,
-                    bytes(message.data),
-                    message.sequence,
+                continue
+            try:
+                records = self._chunk_records(index)
+            except _CHUNK_ERRORS as err:
+                bad = BadChunk(
+                    self.file, number, len(indexes), index, f"{type(err).__name__}: {err}"
                 )
-        except _READ_ERRORS as err:
-            raise BagError(self.file, f"corrupt MCAP while reading messages: {err}") from None
+                if on_bad_chunk is None:
+                    raise BagError(self.file, bad.describe()) from None
+                on_bad_chunk(bad)
+                continue
+            for record in records:
+                if isinstance(record, Message) and record.channel_id in channels:
+                    topic, type_name = channels[record.channel_id]
+                    yield BagMessage(
+                        topic,
+                        type_name,
+                        record.log_time,
+                        record.publish_time,
+                        bytes(record.data),
+                        record.sequence,
+                    )
+
+    def _chunk_records(self, index: ChunkIndex) -> list[Any]:
+        """The records of one chunk, decompressed and CRC-checked by the mcap library."""
+        self._stream.seek(index.chunk_start_offset + 1 + 8)  # past the opcode and the length
+        chunk = Chunk.read(ReadDataStream(self._stream))
+        return breakup_chunk(chunk, validate_crc=True)
 
     def decoded_messages(
         self, topics: Iterable[str] | None = None

@@ -179,6 +179,14 @@ REPLAY_SPECS: dict[str, ParamSpec] = spec_table(
             "comma-separated from:=to topic remappings applied when publishing",
         ),
         ParamSpec(
+            "force",
+            bool,
+            False,
+            "",
+            "replay onto a loop topic that already has a publisher (a live rig graph); without "
+            "it the replay refuses: old and new samples would mix (remap the topic instead)",
+        ),
+        ParamSpec(
             "wait_for_subscribers",
             int,
             0,
@@ -486,6 +494,7 @@ class ReplaySettings:
     start_delay_s: float
     queue_depth: int
     exit_when_done: bool
+    force: bool = False
 
 
 def validate_replay(values: dict[str, Any]) -> ReplaySettings:
@@ -503,6 +512,7 @@ def validate_replay(values: dict[str, Any]) -> ReplaySettings:
         start_delay_s=v["start_delay_s"],
         queue_depth=v["queue_depth"],
         exit_when_done=v["exit_when_done"],
+        force=v["force"],
     )
 
 

@@ -6,6 +6,9 @@ burst is not dropped by the publisher).  ``rate`` 1 reproduces the recorded timi
 sim time for lockstep recordings), ``rate`` 0 publishes as fast as possible.  Topics can be
 selected and remapped; with ``wait_for_subscribers`` the replay starts once every replayed topic
 has that many subscribers (a reliable subscriber that joins late misses what was sent before).
+A damaged chunk (e.g. corrupt zstd data) is named in one line and skipped.  A rig loop topic that
+a live graph publishes already (``/rig/sensors`` of a running plant) is refused unless remapped
+or ``force`` is set: recorded and live samples would mix.
 
 Start with ``flexhinge-bag replay`` (or ``ros2 run flexhinge_ident bag replay``).
 """
@@ -24,7 +27,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from flexhinge_ident.bag_errors import BagError
-from flexhinge_ident.bag_reader import BagReader
+from flexhinge_ident.bag_reader import BadChunk, BagReader
 from flexhinge_ident.params import REPLAY_READ_ONLY, REPLAY_SPECS, ReplaySettings, validate_replay
 from flexhinge_ident.ros_qos import qos_from_record
 from flexhinge_runtime.node_runtime import spin_nodes
@@ -35,6 +38,10 @@ from msg_schemas import topics
 __all__ = ["ReplayNode", "main"]
 
 PREFETCH = 200_000  # messages read ahead of the replay
+#: wall time to look for live publishers of the replayed loop topics before refusing
+LIVE_GRAPH_CHECK_S = 1.0
+#: the rig's loop topics (a live graph publishes them)
+LOOP_TOPIC_NAMES = frozenset(t.name for t in topics.ALL_TOPICS if t.kind == "loop")
 
 
 class ReplayNode(Node):
@@ -72,6 +79,8 @@ class ReplayNode(Node):
                 f"{s.bag}: no topic {', '.join(missing)} in the bag; it has {', '.join(in_bag)}",
             )
         self.selected = [name for name in in_bag if not s.topics or name in s.topics]
+        if not s.force:
+            self._refuse_live_topics(s)
         self._replay_publishers: dict[str, Any] = {}
         for name in self.selected:
             topic = in_bag[name]
@@ -93,12 +102,38 @@ class ReplayNode(Node):
         self.finished = threading.Event()
         self._stop = threading.Event()
         self.error = ""
+        self.bad_chunks: list[BadChunk] = []
         self.max_late_s = 0.0  # worst lateness of a publication against its due time
         self._thread = threading.Thread(target=self._play, name="replay", daemon=True)
         self._thread.start()
 
     def _apply(self, settings: ReplaySettings) -> None:
         self.settings = settings
+
+    def _refuse_live_topics(self, s: ReplaySettings) -> None:
+        """Refuse to publish a rig loop topic that a live graph publishes already.
+
+        Replayed samples would mix with the plant's own (two streams of ``/rig/sensors``, the
+        controllers answering both).  Discovery takes a moment: the graph is looked at for up
+        to `LIVE_GRAPH_CHECK_S`.
+        """
+        mine = [n for n in self.selected if n in LOOP_TOPIC_NAMES and s.remap.get(n, n) == n]
+        if not mine:
+            return
+        deadline = time.monotonic() + LIVE_GRAPH_CHECK_S
+        while True:
+            live = [n for n in mine if self.count_publishers(n) > 0]
+            if live or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        if live:
+            first = live[0]
+            raise ParameterError(
+                "force",
+                f"{', '.join(live)} already published in this graph (a running rig?): replaying "
+                f"would mix recorded and live samples; remap (remap:={first}:=/replay{first}) "
+                "or force:=true",
+            )
 
     def _wait_for_subscribers(self) -> None:
         s = self.settings
@@ -134,9 +169,17 @@ class ReplayNode(Node):
         ahead: queue.Queue = queue.Queue(maxsize=PREFETCH)
         done = object()
 
+        def skipped(bad: BadChunk) -> None:
+            self.bad_chunks.append(bad)
+            print(
+                f"flexhinge-bag replay: {bad.file}: {bad.describe()}; skipped, replay goes on",
+                file=sys.stderr,
+                flush=True,
+            )
+
         def read() -> None:
             try:
-                for message in self.reader.messages(self.selected):
+                for message in self.reader.messages(self.selected, on_bad_chunk=skipped):
                     while not self._stop.is_set():
                         try:
                             ahead.put(message, timeout=0.1)
@@ -147,6 +190,8 @@ class ReplayNode(Node):
                         return
             except BagError as err:
                 ahead.put(err)
+            except Exception as err:  # noqa: BLE001 - never leave the replay waiting forever
+                ahead.put(BagError(self.reader.file, f"cannot read: {type(err).__name__}: {err}"))
             ahead.put(done)
 
         threading.Thread(target=read, name="replay-read", daemon=True).start()
@@ -194,6 +239,11 @@ class ReplayNode(Node):
                     f"flexhinge-bag replay: published {self.published} of {self.total} messages "
                     f"from {s.bag}"
                     + (f", at most {1e3 * self.max_late_s:.1f} ms late" if s.rate > 0 else "")
+                    + (
+                        f", {len(self.bad_chunks)} damaged chunk(s) skipped"
+                        if self.bad_chunks
+                        else ""
+                    )
                     + (f" ({self.error})" if self.error else ""),
                     file=sys.stderr,
                     flush=True,
@@ -229,8 +279,8 @@ def main(args: Sequence[str] | None = None) -> int:
         return [node]
 
     code = spin_nodes(make, args)
-    if code == 0 and made and made[0].error:
-        return 1
+    if code == 0 and made and (made[0].error or made[0].bad_chunks):
+        return 1  # the bag was not replayed whole
     return code
 
 

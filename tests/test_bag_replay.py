@@ -6,7 +6,9 @@ process takes every topic raw and the received bytes are compared with the bag's
 
 from __future__ import annotations
 
+import io
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -15,6 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from mcap.data_stream import ReadDataStream
+from mcap.reader import make_reader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import breakup_chunk
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -94,7 +100,7 @@ class Listener:
         rclpy.try_shutdown(context=self.context)
 
 
-def _replay(*args: str) -> subprocess.Popen:
+def _replay(*args: str, bag: Path = EXAMPLE) -> subprocess.Popen:
     env = dict(
         os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
     )
@@ -104,7 +110,7 @@ def _replay(*args: str) -> subprocess.Popen:
             "-m",
             "flexhinge_ident.bag_cli",
             "replay",
-            str(EXAMPLE),
+            str(bag),
             "--wait-for-subscribers",
             "1",
             "--wait-timeout",
@@ -203,3 +209,71 @@ def test_replay_keeps_the_recorded_timing_and_remaps_topics(listener):
         f"(bag {log_s[-1] - log_s[0]:.3f} s), slope {slope:.4f}, "
         f"lateness p99 {1e3 * np.percentile(np.abs(lateness - np.median(lateness)), 99):.2f} ms"
     )
+
+
+def _damage_one_chunk(tmp_path: Path) -> tuple[Path, int, int]:
+    """A copy of the example bag with the compressed data of its middle chunk overwritten.
+
+    Returns the copy, the chunk's number (1-based) and how many messages it held, both found
+    with the mcap library on the intact file.
+    """
+    bag = tmp_path / "damaged"
+    shutil.copytree(EXAMPLE, bag)
+    (mcap_file,) = bag.glob("*.mcap")
+    data = bytearray(mcap_file.read_bytes())
+    with open(mcap_file, "rb") as f:
+        summary = make_reader(f).get_summary()
+    indexes = sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
+    assert len(indexes) >= 3 and indexes[0].compression == "zstd"
+    number = len(indexes) // 2 + 1
+    index = indexes[number - 1]
+    stream = io.BytesIO(bytes(data))
+    stream.seek(index.chunk_start_offset + 1 + 8)  # past the opcode and the record length
+    held = sum(isinstance(r, Message) for r in breakup_chunk(Chunk.read(ReadDataStream(stream))))
+    middle = index.chunk_start_offset + index.chunk_length // 2  # inside the compressed records
+    data[middle : middle + 64] = bytes(64)
+    mcap_file.write_bytes(bytes(data))
+    return bag, number, held
+
+
+def test_replay_of_a_bag_with_a_damaged_chunk_names_it_skips_it_and_goes_on(tmp_path, listener):
+    bag, number, held = _damage_one_chunk(tmp_path)
+    total = sum(len(v) for v in _bag_messages().values())
+    live = listener()
+    proc = _replay("--fast", bag=bag)
+    live.spin_while(proc, timeout_s=60.0)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 1, err  # not replayed whole
+    assert "Traceback" not in err and "Exception" not in err, err
+    damaged = [line for line in err.splitlines() if "is damaged" in line]
+    assert len(damaged) == 1, err
+    assert f"chunk {number} of" in damaged[0] and "skipped" in damaged[0]
+    assert f"published {total - held} of {total} messages" in err, err
+    reliable = sum(len(v) for k, v in live.received.items() if k != "/clock")
+    expected_reliable = sum(len(v) for k, v in _bag_messages().items() if k != "/clock")
+    assert expected_reliable - held <= reliable < expected_reliable
+    print(f"damaged chunk {number}: {held} messages skipped, {total - held} replayed")
+
+
+def test_replay_into_a_live_graph_is_refused_unless_remapped(listener):
+    from flexhinge_msgs.msg import SensorSample
+
+    from msg_schemas import topics
+
+    live = listener()
+    plant_like = live.node.create_publisher(SensorSample, topics.SENSORS.name, topics.LOCKSTEP)
+    proc = _replay("--fast", "--topics", "/rig/sensors")
+    live.spin_while(proc, timeout_s=60.0)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 2, err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "/rig/sensors already published" in lines[0], err
+    assert "remap" in lines[0] and "force" in lines[0]
+    assert not live.received.get("/rig/sensors")  # nothing mixed into the live topic
+    # remapped, it goes elsewhere and runs
+    proc = _replay("--fast", "--topics", "/rig/sensors", "--remap", "/rig/sensors:=/old/sensors")
+    live.spin_while(proc, timeout_s=60.0)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert not live.received.get("/rig/sensors")
+    live.node.destroy_publisher(plant_like)
