@@ -27,9 +27,9 @@ realtime
 Safety
 ------
 If a true output leaves its physical range (``*_trip_*`` parameters) or anything becomes
-non-finite, the plant trips: actuators are zeroed, samples carry ``STATUS_FAULT``, a diagnostic
-names the cause, and no non-finite value is ever published.  ``~/reset_fault``
-(std_srvs/Trigger) clears the fault.
+non-finite, or a limit is hit too often (`flexhinge_plant.protection`), the plant trips:
+actuators are zeroed, samples carry ``STATUS_FAULT``, a diagnostic names the cause, and no
+non-finite value is ever published.  ``~/reset_fault`` (std_srvs/Trigger) clears the fault.
 """
 
 from __future__ import annotations
@@ -52,6 +52,7 @@ from flexhinge_plant import plant_params
 from flexhinge_plant.lockstep import PARTICIPANTS, GateEvent, LockstepGate
 from flexhinge_plant.loop_timing import window_stats
 from flexhinge_plant.plant_model import load_model
+from flexhinge_plant.protection import Protection, range_cause
 from flexhinge_plant.sampled_rig import SampledRig
 from flexhinge_runtime.node_runtime import raw_publisher, spin_nodes, subscription_counter
 from flexhinge_runtime.ros_params import ParameterBinding
@@ -111,10 +112,7 @@ class PlantNode(Node):
         self._deadlines: list[float] = []
         self._last_sent_s = time.monotonic()
         self._events: list[str] = []
-        # saturation trip: which of M, F, V1a, V2a, V1b ADC, V2b ADC were limited, per sample
-        self._limited_ring = np.zeros((0, 6), dtype=bool)
-        self._limited_counts = np.zeros(6, dtype=np.int64)
-        self._limited_total = 0
+        self.protection = Protection()  # the saturation trip's window
 
         mode = self.mode
         self._sensor_codec = LoopCodec(SensorSample)
@@ -302,63 +300,24 @@ class PlantNode(Node):
             self._publish_applied()
         self.step += 1
         if not self.fault:
-            cause = self._trip_cause(self.rig.true_output) or self._saturation_cause()
+            cause = (
+                range_cause(self.rig.true_output, self.settings.trip, self.step)
+                or self._saturation_cause()
+            )
             if cause:
                 self._trip(cause)
         if not np.all(np.isfinite(self._meas)):
             self.rig.reset()  # never publish a non-finite value: the emulated rig stops dead
             self._meas[:] = self.rig.true_output
 
-    def _trip_cause(self, y: np.ndarray) -> str:
-        t = self.settings.trip
-        theta, z1, z2, v1b, v2b = y.tolist()
-        piezo = t.piezo_v
-        if (  # the usual case, cheaply (NaN fails every comparison)
-            -t.theta_rad <= theta <= t.theta_rad
-            and -t.z1_m <= z1 <= t.z1_m
-            and -t.z2_m <= z2 <= t.z2_m
-            and -piezo <= v1b <= piezo
-            and -piezo <= v2b <= piezo
-        ):
-            return ""
-        if not all(math.isfinite(v) for v in (theta, z1, z2, v1b, v2b)):
-            return f"non-finite plant output at step {self.step}"
-        for name, value, limit, unit in (
-            ("theta", math.degrees(theta), math.degrees(t.theta_rad), "deg"),
-            ("z1", z1, t.z1_m, "m"),
-            ("z2", z2, t.z2_m, "m"),
-            ("V1b", v1b, t.piezo_v, "V"),
-            ("V2b", v2b, t.piezo_v, "V"),
-        ):
-            if abs(value) > limit:
-                return (
-                    f"|{name}| = {abs(value):.4g} {unit} beyond the trip limit {limit:.4g} {unit}"
-                )
-        return ""
-
     def _saturation_cause(self) -> str:
-        """Trip cause if a channel was at its limit in >= 1/4 of the last window of samples."""
-        window = self.settings.trip.saturation_window
-        if not window:
-            return ""
-        if not self.rig.limited and not self._limited_total:
-            return ""
-        if self._limited_ring.shape[0] != window:
-            self._limited_ring = np.zeros((window, 6), dtype=bool)
-            self._limited_counts = np.zeros(6, dtype=np.int64)
-        slot = self.step % window
-        old = self._limited_ring[slot]
-        new = np.concatenate([self.rig.last_saturated, self.rig.last_adc_clipped])
-        self._limited_counts += new.astype(np.int64) - old
-        self._limited_ring[slot] = new
-        self._limited_total = int(self._limited_counts.sum())
-        worst = int(np.argmax(self._limited_counts))
-        count = int(self._limited_counts[worst])
-        if 4 * count < window:
-            return ""
-        what = ("M", "F", "V1a", "V2a", "V1b ADC", "V2b ADC")[worst]
-        state = "saturated" if worst < 4 else "over range"
-        return f"{what} {state} in {count} of the last {window} samples"
+        rig = self.rig
+        return self.protection.saturation_cause(
+            self.step,
+            self.settings.trip.saturation_window,
+            rig.limited,
+            lambda: np.concatenate([rig.last_saturated, rig.last_adc_clipped]),
+        )
 
     def _trip(self, cause: str) -> None:
         if self.fault:
@@ -377,15 +336,13 @@ class PlantNode(Node):
         if not self.fault:
             response.success, response.message = True, "no fault"
             return response
-        cause = self._trip_cause(self.rig.true_output)
+        cause = range_cause(self.rig.true_output, self.settings.trip, self.step)
         if cause:
             response.success = False
             response.message = f"cannot reset yet: {cause}"
             return response
         response.success, response.message = True, f"fault cleared (was: {self.fault})"
-        self._limited_ring[:] = False  # the saturation trip starts counting afresh
-        self._limited_counts[:] = 0
-        self._limited_total = 0
+        self.protection.clear()  # the saturation trip starts counting afresh
         self._events.append(response.message)
         self.fault = ""
         self._publish_status()
