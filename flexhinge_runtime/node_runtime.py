@@ -26,6 +26,8 @@ from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from flexhinge_runtime.ros_args import RosArgsError, check_ros_args, rcl_error_line
+
 EXECUTORS = ("events", "single", "multi", "spin_once")
 #: environment variable naming the executor of a node process started without one
 EXECUTOR_ENV = "FLEXHINGE_EXECUTOR"
@@ -265,12 +267,14 @@ def spin_nodes(
     # An emulator must never reach a real rig on the network: this host only, unless asked.
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     context = Context()
-    # The signals are this process's own (`StopSignals`), not rclpy's.
-    rclpy.init(
-        args=list(sys.argv if args is None else args),
-        context=context,
-        signal_handler_options=SignalHandlerOptions.NO,
-    )
+    argv = list(sys.argv if args is None else args)
+    try:
+        check_ros_args(argv)
+        # The signals are this process's own (`StopSignals`), not rclpy's.
+        rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    except (RosArgsError, RuntimeError) as err:  # rcl refuses its arguments: RCLError
+        print(f"{_program()}: {rcl_error_line(err)}", file=sys.stderr)
+        return 2
     nodes: list[Node] = []
     exit_code = 0
     spinner: Executor | None = None
