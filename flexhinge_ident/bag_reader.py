@@ -21,6 +21,7 @@ from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Chunk, ChunkIndex, Message
 from mcap.stream_reader import breakup_chunk
+from mcap.writer import MCAP0_MAGIC
 
 from flexhinge_ident import metadata as meta
 from flexhinge_ident.bag_errors import BagError
@@ -35,11 +36,12 @@ __all__ = [
     "check_mcap_file",
 ]
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: the 8 bytes that open and close an MCAP file (the mcap library's own constant)
+MCAP_MAGIC = MCAP0_MAGIC
 _READ_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, OSError)
 #: what a damaged chunk raises: the decompressors' own errors (zstandard.ZstdError,
 #: lz4's RuntimeError) besides the mcap library's
-_CHUNK_ERRORS = (*_READ_ERRORS, RuntimeError, zstandard.ZstdError)
+CHUNK_ERRORS = (*_READ_ERRORS, RuntimeError, zstandard.ZstdError)
 
 
 @dataclass(frozen=True)
@@ -360,7 +362,7 @@ class BagReader:
                 continue
             try:
                 records = self._chunk_records(index)
-            except _CHUNK_ERRORS as err:
+            except CHUNK_ERRORS as err:
                 bad = BadChunk(
                     self.file, number, len(indexes), index, f"{type(err).__name__}: {err}"
                 )

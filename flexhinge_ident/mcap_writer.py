@@ -36,10 +36,11 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
+from mcap.writer import MCAP0_MAGIC
 
 __all__ = ["MAGIC", "LeanMcapWriter"]
 
-MAGIC = b"\x89MCAP0\r\n"
+MAGIC = MCAP0_MAGIC  # the mcap library's constant (the reader checks the same one)
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
 _INDEX_HEAD = struct.Struct("<BQHI")  # opcode, length, channel, records length

@@ -21,7 +21,6 @@ from __future__ import annotations
 import io
 import mmap
 import struct
-import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,9 +30,11 @@ import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import breakup_chunk
 
 from flexhinge_ident import metadata as meta
 from flexhinge_ident.bag_errors import BagError
+from flexhinge_ident.bag_reader import CHUNK_ERRORS as _CHUNK_ERRORS
 from flexhinge_ident.bag_reader import MCAP_MAGIC, check_mcap_file
 from flexhinge_ident.bag_writer import BagWriter
 
@@ -110,7 +111,12 @@ def _stream(body: bytes) -> ReadDataStream:
 
 
 def _decompress_prefix(compression: str, data: bytes) -> bytes:
-    """As much of a (possibly cut-off) compressed chunk as decodes."""
+    """As much of a cut-off compressed chunk as decodes.
+
+    Only for the chunk that the end of an unfinished file cuts off: the mcap library reads
+    complete chunks only (it decompresses to the size the chunk header announces), so the
+    streaming decompressors are used directly here.
+    """
     if compression == "":
         return data
     try:
@@ -128,7 +134,8 @@ def _decompress_prefix(compression: str, data: bytes) -> bytes:
 
 
 def _inner_records(data: bytes, partial: bool) -> Iterator[Any]:
-    """Schema, channel and message records of (the decodable part of) a chunk."""
+    """Schema, channel and message records of the decodable part of a cut-off chunk, or of
+    records outside chunks (the mcap library's `breakup_chunk` takes whole chunks only)."""
     pos, size = 0, len(data)
     while pos + 9 <= size:
         opcode = data[pos]
@@ -217,15 +224,9 @@ def _walk(data: mmap.mmap, size: int, found: Salvage) -> Iterator[tuple[Channel,
             return
         body = data[start:end]
         if opcode == Opcode.CHUNK:
-            try:
-                chunk = Chunk.read(_stream(body))
-                records_data = _decompress_prefix(chunk.compression, chunk.data)
-                if len(records_data) != chunk.uncompressed_size or (
-                    chunk.uncompressed_crc and zlib.crc32(records_data) != chunk.uncompressed_crc
-                ):
-                    raise ValueError("chunk CRC or size mismatch")
-                records = list(_inner_records(records_data, partial=False))
-            except (ValueError, struct.error, EOFError):
+            try:  # a complete chunk: the mcap library decompresses and CRC-checks it
+                records = breakup_chunk(Chunk.read(_stream(body)), validate_crc=True)
+            except _CHUNK_ERRORS:
                 found.skipped_chunks += 1
             else:
                 found.complete_chunks += 1
