@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from flexhinge_runtime.arguments import OneLineParser, number
 from flexhinge_tuning.closed_loop import LOOPS
@@ -35,9 +36,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=None,
         help="tune on saved FRF data (.npz from save_frf_set) instead of a model",
     )
+    ap.add_argument(
+        "--bags",
+        nargs="+",
+        default=None,
+        metavar="BAG",
+        help="tune on measured data: identification bags (one per excited input F, V1a, V2a) "
+        "or folders of them; RFC needs --gm",
+    )
     ap.add_argument("--law", nargs="+", choices=("ppf", "rfc"), default=["ppf", "rfc"])
     ap.add_argument(
-        "--deflections", nargs="+", type=float, default=list(DEFLECTIONS_DEG), metavar="DEG"
+        "--deflections",
+        nargs="+",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help=f"deflections to tune at (default {', '.join(f'{d:g}' for d in DEFLECTIONS_DEG)}; "
+        "with --bags: those of them the bags hold, else every one they hold)",
     )
     ap.add_argument(
         "--grid",
@@ -83,7 +98,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         grid = Grid(n=args.grid[0] if len(args.grid) == 1 else tuple(args.grid))
-        if args.frd:
+        deflections = list(args.deflections or DEFLECTIONS_DEG)
+        if args.bags and (args.frd or args.model != "model"):
+            raise TuningInputError("--bags tunes on measured data: give neither --frd nor --model")
+        if args.bags:
+            source, bag_deflections = bag_source(args.bags, args.gm)
+            if args.deflections is None:
+                deflections = [d for d in DEFLECTIONS_DEG if d in bag_deflections]
+                deflections = deflections or bag_deflections
+        elif args.frd:
             from flexhinge_tuning.frf import load_frf_set
 
             data = load_frf_set(args.frd)
@@ -96,7 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             r = tune(
                 source,
                 law,
-                args.deflections,
+                deflections,
                 grid,
                 ms_min=args.ms_min,
                 ms_loop=args.ms_loop,
@@ -127,6 +150,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     print(f"report: {args.out}/report.md ({len(rep['files'])} files)")
     return 0
+
+
+def bag_source(paths: Sequence[str], gm: float | None) -> tuple[Any, list[float]]:
+    """An `FrdSource` of the FRFs measured in identification bags, and its deflections."""
+    from flexhinge_tuning.bag_frd import frd_from_bags
+    from flexhinge_tuning.tuning import FrdSource
+
+    data = frd_from_bags(paths)
+    return FrdSource(data, name="bags", gm=gm), sorted(data)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>flexhinge_msgs</exec_depend>
   <exec_depend>flexhinge_plant</exec_depend>
   <exec_depend>flexhinge_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
