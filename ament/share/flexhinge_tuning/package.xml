@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>flexhinge_msgs</exec_depend>
+  <exec_depend>flexhinge_runtime</exec_depend>
   <exec_depend>flexhinge_plant</exec_depend>
   <exec_depend>flexhinge_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
