@@ -7,7 +7,6 @@ The closed-loop calibration figures are printed by ``tools/calibrate_check.py``.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 
 from flexhinge_plant.calibration import ModelFileError
 from flexhinge_plant.plant_model import PlantModel, load_model
+from flexhinge_runtime.arguments import OneLineParser
 
 __all__ = ["DEFAULT_DEFLECTIONS_DEG", "main", "summarise"]
 
@@ -81,14 +81,19 @@ def summarise(model: PlantModel, deflections: list[float] | None = None) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
-    ap = argparse.ArgumentParser(
-        prog="flexhinge-model-summary", description=__doc__.splitlines()[0]
-    )
+    ap = OneLineParser(prog="flexhinge-model-summary", description=__doc__.splitlines()[0])
     ap.add_argument(
         "models",
         nargs="*",
-        default=["model", "rig"],
         help="'model', 'rig', .toml calibrations or .npz / .mat matrix files (default: model rig)",
+    )
+    ap.add_argument(
+        "-c",
+        "--calibration",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a calibration or model file to summarise, as the positional ones (repeatable)",
     )
     ap.add_argument(
         "-d",
@@ -100,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="folder to write the Bode plot of F -> z1 into (bode_F_z1.png)")
     args = ap.parse_args(argv)
     try:
-        models = [load_model(m) for m in args.models]
+        models = [load_model(m) for m in (args.calibration + args.models) or ["model", "rig"]]
         for model in models:
             print(summarise(model, args.deflection))
         if args.out:
@@ -111,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             print(f"Bode plot of F -> z1 written to {path}")
     except (ModelFileError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"flexhinge-model-summary: {exc}", file=sys.stderr)
         return 2
     return 0
 

@@ -8,7 +8,7 @@
 # would close on its next failing command); every step checks its own status and the script
 # returns non-zero on the first failure.
 
-FLEXHINGE_ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd) || return 1
+FLEXHINGE_ROOT=$(cd -P "$(dirname "${BASH_SOURCE[0]}")/.." && pwd) || return 1
 FLEXHINGE_VENV=${FLEXHINGE_VENV:-$FLEXHINGE_ROOT/.venv}
 export FLEXHINGE_ROOT FLEXHINGE_VENV
 
