@@ -27,14 +27,23 @@ class RosArgsError(ValueError):
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     """Split ``argv`` into the command's own arguments and the ROS arguments.
 
-    The command's own arguments are what `rclpy.utilities.remove_ros_args` leaves; the ROS
-    arguments are the contents of every ``--ros-args ... [--]`` section, in order (so that they
-    can be handed on to a node as ``["--ros-args", *ros]``).
+    The ROS arguments are the contents of every ``--ros-args ... [--]`` section, in order (to be
+    handed on to a node as ``["--ros-args", *ros]``); the command's own arguments are the rest.
+    `rclpy.utilities.remove_ros_args` is not used for the own part: rcl also strips every token
+    of the deprecated remap form ``from:=to`` outside ``--ros-args`` (with a warning), and that is
+    how this project's commands take ``--remap /a:=/b`` and ``name:=value``.
     """
-    from rclpy.utilities import remove_ros_args
-
-    own = remove_ros_args(["_", *argv])[1:]
-    return own, [arg for section in _ros_sections(argv) for arg in section]
+    own: list[str] = []
+    ros: list[str] = []
+    inside = False
+    for arg in argv:
+        if arg == "--ros-args":
+            inside = True
+        elif arg == "--" and inside:
+            inside = False
+        else:
+            (ros if inside else own).append(arg)
+    return own, ros
 
 
 def _ros_sections(argv: Sequence[str]) -> Iterator[list[str]]:

@@ -143,8 +143,18 @@ def graph(workdir: Path):
         env=_env(),
         start_new_session=True,
     )
-    time.sleep(8.0)
-    assert proc.poll() is None
+    deadline = time.monotonic() + 180.0
+    while True:  # up once every node answers (the holders are designed at start-up first)
+        answered = subprocess.run(
+            _shell("flexhinge-param --timeout 5 get /nominal_holder deflection_deg"),
+            cwd=workdir,
+            capture_output=True,
+            env=_env(),
+        )
+        assert proc.poll() is None
+        if answered.returncode == 0:
+            break
+        assert time.monotonic() < deadline, answered.stderr
     yield proc
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
