@@ -21,6 +21,7 @@ NODE_PACKAGES = (
     "flexhinge_ident",
     "flexhinge_tuning",
     "flexhinge_bringup",
+    "flexhinge_fit",
 )
 
 

@@ -1,5 +1,5 @@
 """The package dependencies run one way: interface and runtime <- plant <- control <- ident,
-tuning <- bringup (``docs/architecture.md``). Every import of every module is checked, including
+tuning <- bringup <- fit (``docs/architecture.md``). Every import of every module is checked, including
 the ones inside functions."""
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ LAYERS = {
     "flexhinge_ident": 4,
     "flexhinge_tuning": 4,
     "flexhinge_bringup": 5,
+    "flexhinge_fit": 6,
 }
 
 

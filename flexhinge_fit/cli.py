@@ -1,0 +1,116 @@
+"""``flexhinge-fit BAG... -o fitted.toml``: a calibration fitted to identification bags.
+
+Examples::
+
+    flexhinge-fit out/bags/open_loop_F out/bags/open_loop_V1a out/bags/open_loop_V2a -o fitted.toml
+    flexhinge-plant -p model:=fitted.toml          # the emulator on the fitted model
+    flexhinge-fit BAGS... --hold-out 2.8,5.7       # fit on the others, predict these, print errors
+
+A bag that cannot support a fit gets one line naming the bag, the channel and the band, and exit
+code 2; nothing is written then.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+
+def _deflections(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be comma-separated deflections in deg (e.g. 2.8,5.7), got {text!r}"
+        ) from None
+    if not values:
+        raise argparse.ArgumentTypeError("must name at least one deflection in deg")
+    return values
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="flexhinge-fit", description=__doc__.split("\n\n")[0].strip("`")
+    )
+    parser.add_argument("bags", nargs="+", type=Path, help="identification bag directories")
+    parser.add_argument("-o", "--output", type=Path, help="the fitted calibration (.toml)")
+    parser.add_argument("--name", default="fitted", help="meta.name of the fitted calibration")
+    parser.add_argument(
+        "--prior",
+        default="model",
+        help="calibration for what the bags do not show (default: 'model', the thesis' simulation)",
+    )
+    parser.add_argument(
+        "--hold-out",
+        type=_deflections,
+        metavar="DEG,...",
+        help="predict these deflections from a fit on the others and print the errors",
+    )
+    parser.add_argument("--json", type=Path, help="also write the held-out result as JSON")
+    parser.add_argument(
+        "--min-coherence",
+        type=float,
+        default=0.9,
+        help="median coherence F->z1, V1a->V1b, V2a->V2b need in their band (default 0.9)",
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``flexhinge-fit``."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.output is None and args.hold_out is None:
+        parser.error("give -o FITTED.toml, --hold-out DEG,..., or both")
+    if not 0.0 < args.min_coherence < 1.0:
+        parser.error(f"--min-coherence must be in (0, 1), got {args.min_coherence:g}")
+    if args.output is not None and args.output.suffix != ".toml":
+        parser.error(f"-o must name a .toml file, got {args.output}")
+    from flexhinge_fit.fit import fit_calibration
+    from flexhinge_fit.holdout import holdout_check
+    from flexhinge_fit.measurements import FitDataError, load_measurements
+    from flexhinge_plant.calibration import ModelFileError
+
+    try:
+        measurements = load_measurements(args.bags, min_coherence=args.min_coherence)
+        if args.output is not None:
+            fitted = fit_calibration(measurements, prior=args.prior, name=args.name)
+            fitted.write(args.output)
+            for note in fitted.notes:
+                print(f"note: {note}")
+            delays = ", ".join(f"{k} {v * 1e3:.3f} ms" for k, v in sorted(fitted.delays_s.items()))
+            print(f"wrote {args.output} ({len(fitted.fits)} deflections; delays {delays})")
+        if args.hold_out is not None:
+            keep = [
+                d
+                for d in measurements.deflections_deg
+                if not any(abs(d - h) < 1e-6 for h in args.hold_out)
+            ]
+            missing = [
+                h
+                for h in args.hold_out
+                if not any(abs(d - h) < 1e-6 for d in measurements.deflections_deg)
+            ]
+            if missing:
+                raise FitDataError(
+                    f"--hold-out: {', '.join(f'{h:g}' for h in missing)} deg not in the bags "
+                    f"(they have {', '.join(f'{d:g}' for d in measurements.deflections_deg)} deg)"
+                )
+            result = holdout_check(measurements, keep, prior=args.prior)
+            print("\n".join(result.lines()))
+            if args.json is not None:
+                args.json.write_text(json.dumps(result.to_dict(), indent=2))
+    except (FitDataError, ModelFileError) as err:
+        print(f"flexhinge-fit: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"flexhinge-fit: {err.filename or ''}: {err.strerror}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

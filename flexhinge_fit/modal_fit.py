@@ -1,0 +1,454 @@
+"""Modal parameters of one deflection from measured FRFs: vector fitting, then a refinement.
+
+1. **Weights.** Each measured channel (input -> output) is weighted per frequency by the inverse
+   of the standard deviation of its H1 estimate relative to its magnitude,
+   ``sigma_rel^2 = (1 - gamma^2) / (2 n_avg gamma^2)`` (Bendat & Piersol), so a bin counts by its
+   coherence ``gamma^2`` and a channel of small magnitude counts as much as a large one.
+2. **Poles.** :func:`flexhinge_fit.vector_fit.vector_fit` on all channels at once (common
+   poles, ``z`` domain); the lightly damped complex poles inside the band that carry a visible
+   share of some channel's response are the modes (duplicates merged).
+3. **Refinement.** Variable projection (Golub & Pereyra): the model of a channel is
+   ``sum_m r_m phi_m(f) + D psi(f)`` with ``phi_m`` the sampled response of mode ``m`` behind the
+   input's actuator channel (a Pade delay, :mod:`.sampled_basis`) and ``psi`` the actuator alone;
+   for given frequencies, damping ratios and delays the residues ``r`` and the feed-through ``D``
+   follow by weighted linear least squares, and ``scipy.optimize.least_squares`` adjusts the
+   nonlinear parameters on the weighted residual.  Modes kept from the prior model (outside the
+   identified band) enter as known terms.
+
+The result is per-channel residues ``r_m[output, input] = c_m[output] b_m[input]``; the rank-one
+factorisation into ``b`` and ``c`` is done by :func:`rank_one`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexhinge_fit.sampled_basis import (
+    actuator_channel,
+    sampled_channel_response,
+    sampled_mode_response,
+)
+from flexhinge_fit.vector_fit import starting_poles, vector_fit
+
+__all__ = ["ChannelData", "DeflectionFit", "FixedMode", "FittedMode", "fit_deflection", "rank_one"]
+
+PIEZO_INPUTS = ("V1a", "V2a")
+PIEZO_OUTPUTS = ("V1b", "V2b")
+MAX_MODE_DAMPING = 0.1
+MIN_MODE_SHARE = 0.05
+BAND_MARGIN = (0.8, 1.1)
+"""A mode is fitted in a channel whose data reach from 0.8 x below to 1.1 x above it."""
+MAX_DELAY_MS = 2.0
+DELAY_GRID_MS = 0.05
+"""Delays searched on a grid first: the residual is periodic in the delay with the period of
+the highest fitted mode (1.3 ms at 750 Hz), so a local search alone can end a period off."""
+MODEL_ERROR_FLOOR = 0.02
+"""Relative error below which a bin is not trusted more (what the model cannot represent:
+holder reactions, quantisation), so that a few bins of coherence 0.9999 do not rule the fit."""
+
+
+@dataclass(frozen=True)
+class ChannelData:
+    """One measured channel: ``output`` over ``input`` at the FRF's frequencies."""
+
+    input: str
+    output: str
+    freq_hz: np.ndarray
+    response: np.ndarray
+    coherence: np.ndarray
+    n_averages: int
+
+    def weights(self) -> np.ndarray:
+        """Inverse relative standard deviation of the H1 estimate per bin (0 where unusable)."""
+        g2 = np.clip(np.nan_to_num(self.coherence, nan=0.0), 1e-6, 0.9999)
+        sigma_rel = np.sqrt(
+            (1.0 - g2) / (2.0 * max(self.n_averages, 1) * g2) + MODEL_ERROR_FLOOR**2
+        )
+        mag = np.abs(self.response)
+        ok = np.isfinite(self.response) & (mag > 0)
+        w = np.zeros(self.response.shape)
+        w[ok] = 1.0 / (sigma_rel[ok] * mag[ok])
+        return w
+
+
+@dataclass(frozen=True)
+class FixedMode:
+    """A mode taken as known (from the prior model): its b and c over the channel names."""
+
+    name: str
+    frequency_hz: float
+    damping: float
+    b: Mapping[str, float]
+    c: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class FittedMode:
+    """A mode fitted at one deflection.
+
+    Attributes
+    ----------
+    frequency_hz, damping : float
+        Natural frequency and damping ratio.
+    residues : dict
+        ``(output, input) -> c[output] b[input]`` over the measured channels.
+    residue_sigma : dict
+        Their standard errors (from the weighted least squares).
+    """
+
+    frequency_hz: float
+    damping: float
+    residues: dict[tuple[str, str], float]
+    residue_sigma: dict[tuple[str, str], float] = field(default_factory=dict)
+
+
+@dataclass
+class DeflectionFit:
+    """The fit at one deflection.
+
+    Attributes
+    ----------
+    deflection_deg : float
+        Deflection.
+    modes : list of FittedMode
+        In increasing frequency.
+    feedthrough : dict
+        ``(output, input) -> D`` for the piezo pairs.
+    delays_s : dict
+        Input -> fitted actuator delay.
+    rms_error : dict
+        ``(output, input) ->`` weighted RMS residual (1 = the noise level the coherence implies).
+    band_hz : dict
+        Input -> (lowest, highest) fitted frequency.
+    vector_fit_poles : int
+        Poles the vector fitting ended with (all, before the selection).
+    """
+
+    deflection_deg: float
+    modes: list[FittedMode]
+    feedthrough: dict[tuple[str, str], float]
+    delays_s: dict[str, float]
+    rms_error: dict[tuple[str, str], float] = field(default_factory=dict)
+    band_hz: dict[str, tuple[float, float]] = field(default_factory=dict)
+    vector_fit_poles: int = 0
+
+
+def _initial_modes(
+    channels: Sequence[ChannelData], sample_rate_hz: float, n_pairs: int
+) -> list[tuple[float, float]]:
+    """(frequency, damping) of the modes vector fitting finds in the data."""
+    grid = np.unique(np.concatenate([ch.freq_hz for ch in channels]))
+    data = np.full((len(channels), grid.size), 0j)
+    weights = np.zeros((len(channels), grid.size))
+    for i, ch in enumerate(channels):
+        idx = np.searchsorted(grid, ch.freq_hz)
+        w = ch.weights()
+        data[i, idx] = np.nan_to_num(ch.response)
+        weights[i, idx] = w / max(np.median(w[w > 0]), 1e-300)
+    z = np.exp(2j * math.pi * grid / sample_rate_hz)
+    fit = vector_fit(z, data, weights, starting_poles(grid, sample_rate_hz, n_pairs))
+    lo, hi = grid.min(), grid.max()
+    found: list[tuple[float, float, float]] = []
+    for n, pole in enumerate(fit.poles):
+        if pole.imag <= 0:
+            continue
+        s = np.log(pole) * sample_rate_hz
+        f_hz, zeta = abs(s) / (2 * math.pi), -s.real / abs(s)
+        if not (0 < zeta < MAX_MODE_DAMPING and 0.9 * lo <= f_hz <= 1.02 * hi):
+            continue
+        zk = np.exp(2j * math.pi * f_hz / sample_rate_hz)
+        share = 0.0
+        for i in range(len(channels)):
+            r = fit.residues[i, n]
+            part = abs(r / (zk - pole) + np.conj(r) / (zk - np.conj(pole)))
+            whole = abs(fit.response(np.array([zk]))[i, 0])
+            share = max(share, part / max(whole, 1e-300))
+        if share >= MIN_MODE_SHARE:
+            found.append((f_hz, zeta, share))
+    found.sort()
+    merged: list[tuple[float, float, float]] = []
+    for mode in found:
+        if merged and mode[0] < 1.01 * merged[-1][0]:
+            if mode[2] > merged[-1][2]:
+                merged[-1] = mode
+            continue
+        merged.append(mode)
+    return [(f, z) for f, z, _ in merged], int(np.sum(fit.poles.imag > 0))
+
+
+class _Projection:
+    """Weighted residual of the channels for given nonlinear parameters (variable projection)."""
+
+    def __init__(
+        self,
+        channels: Sequence[ChannelData],
+        sample_rate_hz: float,
+        n_modes: int,
+        inputs: Sequence[str],
+        fixed: Sequence[FixedMode],
+        fixed_delays: Mapping[str, float] | None,
+    ) -> None:
+        self.channels = channels
+        self.fs = sample_rate_hz
+        self.n_modes = n_modes
+        self.inputs = list(inputs)
+        self.fixed = fixed
+        self.fixed_delays = fixed_delays
+        self.weights = [ch.weights() for ch in channels]
+
+    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+        m = self.n_modes
+        f, zeta = np.exp(x[:m]), np.exp(x[m : 2 * m])
+        if self.fixed_delays is not None:
+            delays = dict(self.fixed_delays)
+        else:
+            delays = {name: float(x[2 * m + k]) * 1e-3 for k, name in enumerate(self.inputs)}
+        return f, zeta, delays
+
+    def solve(self, x: np.ndarray):
+        f, zeta, delays = self.unpack(x)
+        bases: dict[str, tuple[np.ndarray, np.ndarray, list[np.ndarray]]] = {}
+        out = []
+        coefs = []
+        for ch, w in zip(self.channels, self.weights, strict=True):
+            if ch.input not in bases:
+                act = actuator_channel(ch.input, delays[ch.input])
+                cols = [
+                    sampled_mode_response(fi, zi, act, ch.freq_hz, self.fs)
+                    for fi, zi in zip(f, zeta, strict=True)
+                ]
+                psi = sampled_channel_response(act, ch.freq_hz, self.fs)
+                fixed = [
+                    sampled_mode_response(fm.frequency_hz, fm.damping, act, ch.freq_hz, self.fs)
+                    for fm in self.fixed
+                ]
+                bases[ch.input] = (np.column_stack(cols), psi, fixed)
+            phi, psi, fixed = bases[ch.input]
+            target = np.nan_to_num(ch.response).copy()
+            for fm, resp in zip(self.fixed, fixed, strict=True):
+                target -= fm.c.get(ch.output, 0.0) * fm.b.get(ch.input, 0.0) * resp
+            has_d = ch.input in PIEZO_INPUTS and ch.output in PIEZO_OUTPUTS
+            # a mode outside this channel's band is not identifiable in it (its residue would
+            # only absorb the misfit): left out of the channel, its residue there unknown
+            inside = (f >= BAND_MARGIN[0] * ch.freq_hz.min()) & (
+                f <= BAND_MARGIN[1] * ch.freq_hz.max()
+            )
+            a = np.column_stack([phi[:, inside], psi]) if has_d else phi[:, inside]
+            aw = a * w[:, None]
+            tw = target * w
+            scale = np.linalg.norm(aw, axis=0)
+            scale[scale == 0] = 1.0
+            design = np.vstack([aw.real, aw.imag]) / scale
+            sol, *_ = np.linalg.lstsq(design, np.concatenate([tw.real, tw.imag]))
+            sol = sol / scale
+            res = aw @ sol - tw
+            out.append(np.concatenate([res.real, res.imag]))
+            # standard errors of the coefficients: diag((A^T A)^-1) times the residual variance
+            dof = max(design.shape[0] - design.shape[1], 1)
+            var = float(np.sum(np.abs(res) ** 2)) / dof
+            sigma = np.sqrt(np.diag(np.linalg.pinv(design.T @ design)) * var) / scale
+            r = np.full(self.n_modes, np.nan)
+            r_sigma = np.full(self.n_modes, np.nan)
+            n_in = int(inside.sum())
+            r[inside] = sol[:n_in]
+            r_sigma[inside] = sigma[:n_in]
+            coefs.append((r, r_sigma, float(sol[-1]) if has_d else None))
+        return np.concatenate(out), coefs, (f, zeta, delays)
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        return self.solve(x)[0]
+
+
+def _delay_search(problem: _Projection, x_modes: np.ndarray, inputs: Sequence[str]) -> dict:
+    """Each input's delay by a bounded scalar search (it only moves that input's channels)."""
+    from scipy.optimize import minimize_scalar
+
+    delays = {name: 0.0 for name in inputs}
+    for name in inputs:
+        sub = _Projection(
+            [ch for ch in problem.channels if ch.input == name],
+            problem.fs,
+            problem.n_modes,
+            [name],
+            problem.fixed,
+            None,
+        )
+
+        def cost(ms: float, sub=sub) -> float:
+            return float(np.sum(sub.residual(np.concatenate([x_modes, [ms]])) ** 2))
+
+        grid = np.arange(0.0, MAX_DELAY_MS + 1e-9, DELAY_GRID_MS)
+        k = int(np.argmin([cost(v) for v in grid]))
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        best = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-5})
+        delays[name] = float(best.x) * 1e-3
+    return delays
+
+
+def _prune(problem: _Projection, x: np.ndarray, keep_ratio: float) -> list[int]:
+    """Modes whose removal raises some channel's weighted residual by more than ``keep_ratio``."""
+    m = problem.n_modes
+    keep = list(range(m))
+    changed = True
+    while changed and len(keep) > 1:
+        changed = False
+        base = _channel_costs(problem, x, keep)
+        gains = []
+        for k in keep:
+            trial = [j for j in keep if j != k]
+            costs = _channel_costs(problem, x, trial)
+            gains.append(max(c / max(b, 1e-300) for c, b in zip(costs, base, strict=True)))
+        weakest = int(np.argmin(gains))
+        if gains[weakest] < 1.0 + keep_ratio:
+            del keep[weakest]
+            changed = True
+    return keep
+
+
+def _channel_costs(problem: _Projection, x: np.ndarray, keep: Sequence[int]) -> list[float]:
+    m = problem.n_modes
+    idx = list(keep)
+    sub = _Projection(
+        problem.channels, problem.fs, len(idx), problem.inputs, problem.fixed, problem.fixed_delays
+    )
+    xs = np.concatenate([x[:m][idx], x[m : 2 * m][idx], x[2 * m :]])
+    res = sub.residual(xs)
+    out, start = [], 0
+    for ch in problem.channels:
+        n = 2 * ch.freq_hz.size
+        out.append(float(np.sum(res[start : start + n] ** 2)))
+        start += n
+    return out
+
+
+def fit_deflection(
+    deflection_deg: float,
+    channels: Sequence[ChannelData],
+    sample_rate_hz: float,
+    *,
+    fixed_modes: Sequence[FixedMode] = (),
+    delays_s: Mapping[str, float] | None = None,
+    initial: Sequence[tuple[float, float]] | None = None,
+    n_pairs: int = 16,
+    keep_ratio: float = 0.05,
+) -> DeflectionFit:
+    """Fit the modes, feed-through and actuator delays of one deflection.
+
+    The modes' frequencies and damping ratios are those of the vector fitting (exact on
+    noise-free data of the sampled rig); each input's delay is then found by a bounded scalar
+    search of the weighted residual of its channels (residues and feed-through by linear least
+    squares at every trial delay), and modes that no channel needs (removing one raises no
+    channel's weighted residual by ``keep_ratio`` or more) are removed one at a time.
+
+    Parameters
+    ----------
+    deflection_deg : float
+        The deflection the data were measured at.
+    channels : sequence of ChannelData
+        The measured channels.
+    sample_rate_hz : float
+        The rig's sample rate.
+    fixed_modes : sequence of FixedMode
+        Known modes (taken from a prior model, outside the band).
+    delays_s : mapping, optional
+        Actuator delays to hold fixed (input -> s); fitted when omitted.
+    initial : sequence of (frequency_hz, damping), optional
+        The modes (default: from vector fitting).
+    n_pairs : int
+        Complex starting pole pairs of the vector fitting.
+    keep_ratio : float
+        Pruning threshold (see above).
+
+    Returns
+    -------
+    DeflectionFit
+        The fitted modes and terms.
+    """
+    inputs = sorted({ch.input for ch in channels})
+    n_vf = 0
+    prune = initial is None
+    if initial is None:
+        initial, n_vf = _initial_modes(channels, sample_rate_hz, n_pairs)
+    m = len(initial)
+    x_modes = np.array([math.log(f) for f, _ in initial] + [math.log(z) for _, z in initial])
+    if delays_s is None:
+        probe = _Projection(channels, sample_rate_hz, m, inputs, fixed_modes, None)
+        delays_s = _delay_search(probe, x_modes, inputs)
+    problem = _Projection(channels, sample_rate_hz, m, inputs, fixed_modes, delays_s)
+    if prune and m > 1:
+        keep = _prune(problem, x_modes, keep_ratio)
+        x_modes = np.concatenate([x_modes[:m][keep], x_modes[m:][keep]])
+        m = len(keep)
+        problem = _Projection(channels, sample_rate_hz, m, inputs, fixed_modes, delays_s)
+    res, coefs, (f, zeta, delays) = problem.solve(x_modes)
+    modes = [FittedMode(float(f[k]), float(zeta[k]), {}) for k in range(m)]
+    feedthrough: dict[tuple[str, str], float] = {}
+    rms: dict[tuple[str, str], float] = {}
+    start = 0
+    for ch, (r, r_sigma, d) in zip(channels, coefs, strict=True):
+        for k in range(m):
+            if np.isfinite(r[k]):
+                modes[k].residues[(ch.output, ch.input)] = float(r[k])
+                modes[k].residue_sigma[(ch.output, ch.input)] = float(r_sigma[k])
+        if d is not None:
+            feedthrough[(ch.output, ch.input)] = d
+        n = 2 * ch.freq_hz.size
+        part = res[start : start + n]
+        start += n
+        used = max(int(np.count_nonzero(problem.weights[channels.index(ch)])), 1)
+        rms[(ch.output, ch.input)] = float(math.sqrt(np.sum(part**2) / used))
+    order = np.argsort([md.frequency_hz for md in modes])
+    band = {
+        name: (
+            float(min(ch.freq_hz.min() for ch in channels if ch.input == name)),
+            float(max(ch.freq_hz.max() for ch in channels if ch.input == name)),
+        )
+        for name in inputs
+    }
+    return DeflectionFit(
+        float(deflection_deg),
+        [modes[k] for k in order],
+        feedthrough,
+        {k: float(v) for k, v in delays.items()},
+        rms,
+        band,
+        n_vf,
+    )
+
+
+def rank_one(
+    residues: Mapping[tuple[str, str], float],
+    sigma: Mapping[tuple[str, str], float],
+    outputs: Sequence[str],
+    inputs: Sequence[str],
+    iterations: int = 200,
+) -> tuple[dict[str, float], dict[str, float]]:
+    """``c[output]``, ``b[input]`` with ``c b ~ residues`` over the measured channels.
+
+    Weighted rank-one approximation, each residue weighted by the inverse variance of its
+    estimate (``sigma``), by alternating least squares started from the SVD of the weighted,
+    zero-filled matrix.  The ``b`` / ``c`` split is fixed by the caller.
+    """
+    r = np.zeros((len(outputs), len(inputs)))
+    w = np.zeros_like(r)
+    for (o, i), v in residues.items():
+        s = sigma.get((o, i), 0.0)
+        if s > 0 and np.isfinite(s):
+            r[outputs.index(o), inputs.index(i)] = v
+            w[outputs.index(o), inputs.index(i)] = 1.0 / s**2
+    if not np.any(w):
+        return {o: 0.0 for o in outputs}, {i: 0.0 for i in inputs}
+    sw = np.sqrt(w / w.max())
+    u, sv, vt = np.linalg.svd(r * sw)
+    c = u[:, 0] * math.sqrt(sv[0])
+    b = vt[0] * math.sqrt(sv[0])
+    for _ in range(iterations):
+        den_b = (w * c[:, None] ** 2).sum(axis=0)
+        b = np.where(den_b > 0, (w * r * c[:, None]).sum(axis=0) / np.maximum(den_b, 1e-300), 0.0)
+        den_c = (w * b[None, :] ** 2).sum(axis=1)
+        c = np.where(den_c > 0, (w * r * b[None, :]).sum(axis=1) / np.maximum(den_c, 1e-300), 0.0)
+    return dict(zip(outputs, c.tolist(), strict=True)), dict(zip(inputs, b.tolist(), strict=True))
