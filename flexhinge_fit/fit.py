@@ -122,26 +122,43 @@ def _prior_fixed_modes(
     return kept
 
 
-def _match(fits: dict[float, DeflectionFit], notes: list[str]) -> list[list[int]]:
-    """Indices of the same modes at every deflection (by log frequency), dropping extras."""
+def _parasitic_peak(mode) -> float:
+    """A mode's ``F -> z1`` peak (``r / (2 zeta w^2)``) if it lies in the peak band, else 0."""
+    r = abs(mode.residues.get(("z1", "F"), 0.0))
+    w = 2 * math.pi * mode.frequency_hz
+    inside = PEAK_BAND_HZ[0] <= mode.frequency_hz <= PEAK_BAND_HZ[1]
+    return r / (2 * mode.damping * w * w) if inside else 0.0
+
+
+def _match(fits: dict[float, DeflectionFit], notes: list[str]) -> tuple[list[list[int]], int]:
+    """Indices of the same modes at every deflection, dropping extras; and the parasitic group.
+
+    The parasitic mode (largest ``F -> z1`` peak in 12-200 Hz) is matched to itself: it moves by
+    a factor of two over the deflections, past other modes.  The others are matched by log
+    frequency (``scipy.optimize.linear_sum_assignment``) to the deflection with fewest modes.
+    """
     degs = sorted(fits)
+    par = {d: int(np.argmax([_parasitic_peak(m) for m in fits[d].modes])) for d in degs}
     ref = min(degs, key=lambda d: len(fits[d].modes))
-    n = len(fits[ref].modes)
+    others = {d: [k for k in range(len(fits[d].modes)) if k != par[d]] for d in degs}
     order: dict[float, list[int]] = {}
     for d in degs:
+        mine, theirs = others[d], others[ref]
         cost = np.abs(
-            np.log([[m.frequency_hz for m in fits[d].modes]])
-            - np.log([[m.frequency_hz] for m in fits[ref].modes])
+            np.log([[fits[d].modes[k].frequency_hz for k in mine]])
+            - np.log([[fits[ref].modes[k].frequency_hz] for k in theirs])
         )
         rows, cols = linear_sum_assignment(cost)
-        order[d] = [int(c) for _, c in sorted(zip(rows, cols, strict=True))]
-        extra = sorted(set(range(len(fits[d].modes))) - set(order[d]))
-        for k in extra:
+        order[d] = [mine[c] for _, c in sorted(zip(rows, cols, strict=True))]
+        for k in sorted(set(mine) - set(order[d])):
             notes.append(
                 f"{d:g} deg: a mode at {fits[d].modes[k].frequency_hz:.1f} Hz is not found at "
                 f"{ref:g} deg and is left out (the file needs the same modes everywhere)"
             )
-    return [[order[d][j] for d in degs] for j in range(n)]
+    groups = [[par[d] for d in degs]] + [
+        [order[d][j] for d in degs] for j in range(len(others[ref]))
+    ]
+    return groups, 0
 
 
 def _balance(
@@ -168,14 +185,10 @@ def _mode_tables(
             for key, r in mode.residues.items():
                 scale[key] = max(scale.get(key, 0.0), abs(r))
 
-    def peak(mode) -> float:
-        r = abs(mode.residues.get(("z1", "F"), 0.0))
-        w = 2 * math.pi * mode.frequency_hz
-        inside = PEAK_BAND_HZ[0] <= mode.frequency_hz <= PEAK_BAND_HZ[1]
-        return r / (2 * mode.damping * w * w) if inside else 0.0
-
     parasitic = int(
-        np.argmax([sum(peak(fits[d].modes[g[i]]) for i, d in enumerate(degs)) for g in groups])
+        np.argmax(
+            [sum(_parasitic_peak(fits[d].modes[g[i]]) for i, d in enumerate(degs)) for g in groups]
+        )
     )
     tables: dict[float, list[dict[str, Any]]] = {d: [] for d in degs}
     names = set()
@@ -270,7 +283,7 @@ def fit_calibration(
         k: (min(first[d].delays_s[k] for d in degs), max(first[d].delays_s[k] for d in degs))
         for k in inputs
     }
-    groups = _match(first, notes)
+    groups, _ = _match(first, notes)
     second = {}
     for i, d in enumerate(degs):
         initial = [

@@ -91,7 +91,7 @@ def load_measurements(
     bags: Sequence[str | Path],
     *,
     min_coherence: float = 0.9,
-    optional_coherence: float = 0.8,
+    optional_coherence: float = 0.95,
     fit_bands_hz: Mapping[str, tuple[float, float]] = FIT_BANDS_HZ,
 ) -> Measurements:
     """Read identification bags and keep the channels a fit can use.

@@ -160,13 +160,18 @@ def _initial_modes(
         f_hz, zeta = abs(s) / (2 * math.pi), -s.real / abs(s)
         if not (0 < zeta < MAX_MODE_DAMPING and 0.9 * lo <= f_hz <= 1.02 * hi):
             continue
-        zk = np.exp(2j * math.pi * f_hz / sample_rate_hz)
+        # its share of the data at the measured bins next to it: a pole narrower than the bin
+        # spacing that sits between bins (fitting one odd bin) has no share there
+        near = np.argsort(np.abs(grid - f_hz))[:6]
+        zk = np.exp(2j * math.pi * grid[near] / sample_rate_hz)
         share = 0.0
         for i in range(len(channels)):
             r = fit.residues[i, n]
-            part = abs(r / (zk - pole) + np.conj(r) / (zk - np.conj(pole)))
-            whole = abs(fit.response(np.array([zk]))[i, 0])
-            share = max(share, part / max(whole, 1e-300))
+            part = np.abs(r / (zk - pole) + np.conj(r) / (zk - np.conj(pole)))
+            whole = np.abs(data[i, near])
+            ok = (weights[i, near] > 0) & (whole > 0)
+            if ok.any():
+                share = max(share, float(np.max(part[ok] / whole[ok])))
         if share >= MIN_MODE_SHARE:
             found.append((f_hz, zeta, share))
     found.sort()
@@ -425,30 +430,49 @@ def rank_one(
     sigma: Mapping[tuple[str, str], float],
     outputs: Sequence[str],
     inputs: Sequence[str],
-    iterations: int = 200,
 ) -> tuple[dict[str, float], dict[str, float]]:
     """``c[output]``, ``b[input]`` with ``c b ~ residues`` over the measured channels.
 
-    Weighted rank-one approximation, each residue weighted by the inverse variance of its
-    estimate (``sigma``), by alternating least squares started from the SVD of the weighted,
-    zero-filled matrix.  The ``b`` / ``c`` split is fixed by the caller.
+    Weighted rank-one approximation: ``scipy.optimize.least_squares`` on
+    ``(c_o b_i - r_oi) / sigma_oi`` (``sigma`` the standard errors of the residues), started
+    from the SVD of the row- and column-equilibrated matrix (unmeasured entries 0).  Entries
+    such as ``F -> V1b`` are the only link between the ``F``/``z1`` block and the piezo block,
+    so they must be fitted, not outweighed: an alternating scheme converges far too slowly with
+    weights that span ten decades.  The ``b`` / ``c`` split is fixed by the caller.
     """
-    r = np.zeros((len(outputs), len(inputs)))
-    w = np.zeros_like(r)
-    for (o, i), v in residues.items():
-        s = sigma.get((o, i), 0.0)
-        if s > 0 and np.isfinite(s):
-            r[outputs.index(o), inputs.index(i)] = v
-            w[outputs.index(o), inputs.index(i)] = 1.0 / s**2
-    if not np.any(w):
+    from scipy.optimize import least_squares
+
+    keys = [
+        (o, i)
+        for (o, i) in residues
+        if o in outputs
+        and i in inputs
+        and sigma.get((o, i), 0.0) > 0
+        and np.isfinite(sigma[(o, i)])
+    ]
+    if not keys:
         return {o: 0.0 for o in outputs}, {i: 0.0 for i in inputs}
-    sw = np.sqrt(w / w.max())
-    u, sv, vt = np.linalg.svd(r * sw)
-    c = u[:, 0] * math.sqrt(sv[0])
-    b = vt[0] * math.sqrt(sv[0])
-    for _ in range(iterations):
-        den_b = (w * c[:, None] ** 2).sum(axis=0)
-        b = np.where(den_b > 0, (w * r * c[:, None]).sum(axis=0) / np.maximum(den_b, 1e-300), 0.0)
-        den_c = (w * b[None, :] ** 2).sum(axis=1)
-        c = np.where(den_c > 0, (w * r * b[None, :]).sum(axis=1) / np.maximum(den_c, 1e-300), 0.0)
-    return dict(zip(outputs, c.tolist(), strict=True)), dict(zip(inputs, b.tolist(), strict=True))
+    rows = [outputs.index(o) for o, _ in keys]
+    cols = [inputs.index(i) for _, i in keys]
+    r = np.array([residues[k] for k in keys])
+    s = np.array([sigma[k] for k in keys])
+    mat = np.zeros((len(outputs), len(inputs)))
+    mat[rows, cols] = r
+    row_scale = np.max(np.abs(mat), axis=1)
+    col_scale = np.max(np.abs(mat), axis=0)
+    row_scale[row_scale == 0] = 1.0
+    col_scale[col_scale == 0] = 1.0
+    u, sv, vt = np.linalg.svd(mat / np.outer(row_scale, col_scale))
+    c0 = u[:, 0] * math.sqrt(sv[0]) * row_scale
+    b0 = vt[0] * math.sqrt(sv[0]) * col_scale
+    n_out = len(outputs)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return (x[:n_out][rows] * x[n_out:][cols] - r) / s
+
+    x = least_squares(residual, np.concatenate([c0, b0]), x_scale="jac", method="trf").x
+    seen_o = set(rows)
+    seen_i = set(cols)
+    c = [float(x[k]) if k in seen_o else 0.0 for k in range(n_out)]
+    b = [float(x[n_out + k]) if k in seen_i else 0.0 for k in range(len(inputs))]
+    return dict(zip(outputs, c, strict=True)), dict(zip(inputs, b, strict=True))

@@ -101,11 +101,19 @@ def _sampled_plant(model: Any, deflection_deg: float, sample_rate_hz: float) -> 
 
 
 def _peak_db(system: ct.StateSpace, f0_hz: float) -> float:
-    """Largest ``|F -> z1|`` in ``[0.5, 2] f0`` (dB), refined by the tuner's peak finder."""
+    """Largest ``|F -> z1|`` in ``[0.5, 2] f0`` (dB), refined by the tuner's peak finder.
+
+    The response is summed over the eigenvalues of ``A`` (python-control's pointwise solve of
+    a 40-state system at 3000 frequencies takes seconds; the modal sum milliseconds).
+    """
     from flexhinge_tuning.plant_props import peak_in_band
 
-    f = np.linspace(0.5 * f0_hz, 2.0 * f0_hz, 6000)
-    h = ct.frequency_response(system, 2 * math.pi * f).complex[0, 0]
+    f = np.linspace(0.5 * f0_hz, 2.0 * f0_hz, 3000)
+    z = np.exp(2j * math.pi * f * system.dt)
+    lam, vec = np.linalg.eig(system.A)
+    left = system.C[0] @ vec
+    right = np.linalg.solve(vec, system.B[:, 0])
+    h = (left * right) @ (1.0 / (z[None, :] - lam[:, None])) + system.D[0, 0]
     return peak_in_band(f, h, (0.5 * f0_hz, 2.0 * f0_hz))[1]
 
 
