@@ -176,11 +176,13 @@ def load_measurements(
         raise FitDataError(f"the bags were recorded at different sample rates: {sorted(rates)} Hz")
     for deg, chans in sorted(channels.items()):
         have = {(ch.input, ch.output) for ch in chans}
+        lo = min(ch.freq_hz.min() for ch in chans)
+        hi = max(ch.freq_hz.max() for ch in chans)
         for input_name, output in REQUIRED_CHANNELS:
             if (input_name, output) not in have:
                 raise FitDataError(
-                    f"channel {input_name} -> {output} at {deg:g} deg: missing (no bag excites "
-                    f"{input_name} at {deg:g} deg); a fit needs "
+                    f"channel {input_name} -> {output} at {deg:g} deg, {lo:g}-{hi:g} Hz: missing "
+                    f"(no bag excites {input_name} at {deg:g} deg); a fit needs "
                     + ", ".join(f"{i} -> {o}" for i, o in REQUIRED_CHANNELS)
                     + " at every deflection"
                 )

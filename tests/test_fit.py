@@ -1,0 +1,203 @@
+"""Model updating from bags, validated where the truth is known: identification bags of the
+emulated rig (the ``rig`` calibration, real graph) -> ``flexhinge-fit`` -> a calibration whose
+parasitic frequencies, F -> z1 peaks, gain margins and damped-loop predictions match the rig's."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+#: chirps as short as still give a fit within the tolerances here: the 0.5 %-damped modes need
+#: ~3 s of dropped periods to reach their periodic steady state (0.5 s periods and 2 s dropped
+#: put the 5.7 deg peak 1.6 dB off)
+CHIRPS = (("F", 10.0, 200.0), ("V1a", 10.0, 950.0), ("V2a", 10.0, 950.0))
+DEFLECTIONS_DEG = (0.0, 5.7, 8.5)
+PPF_POINT = (0.51, 0.12, 1.30)
+RFC_POINT = (0.67, 0.09, 1.25)
+
+
+def _identify(session, name: str, bag: Path, input_name: str, f0: float, f1: float) -> None:
+    from rclpy.parameter import Parameter
+
+    from flexhinge_ident.ident_node import IdentNode
+
+    overrides = [
+        Parameter("input", value=input_name),
+        Parameter("loop", value="partially_open"),
+        Parameter("deflections_deg", value=",".join(f"{d:g}" for d in DEFLECTIONS_DEG)),
+        Parameter("period_s", value=1.0),
+        Parameter("n_periods", value=5),
+        Parameter("drop_periods", value=3),
+        Parameter("f0_hz", value=f0),
+        Parameter("f1_hz", value=f1),
+        Parameter("settle_s", value=0.5),
+        Parameter("settle_tolerance_deg", value=0.05),
+        Parameter("output", value=str(bag)),
+        Parameter("exit_when_done", value=False),
+        Parameter("progress_period_s", value=60.0),
+    ]
+    ident = IdentNode(session.context, node_name=name, parameter_overrides=overrides)
+    session.add(ident)
+    started = time.monotonic()
+    try:
+        while ident.state not in ("done", "failed"):
+            assert time.monotonic() - started < 1200, f"identification {name} did not finish"
+            time.sleep(0.05)
+        assert ident.state == "done", ident.failure
+    finally:
+        session.retire(ident)
+
+
+@pytest.fixture(scope="session")
+def rig_bags(tmp_path_factory) -> list[Path]:
+    """Open-loop identification bags of the emulated rig (one per excited input)."""
+    from flexhinge_bringup.experiment import RigSession
+
+    out = tmp_path_factory.mktemp("fit_bags")
+    session = RigSession(
+        [
+            "-p",
+            "plant:model:=rig",
+            "-p",
+            "nominal_holder:calibration:=rig",
+            "-p",
+            "shaker_holder:calibration:=rig",
+            "-p",
+            "plant:max_steps:=0",
+        ]
+    )
+    bags = []
+    try:
+        for input_name, f0, f1 in CHIRPS:
+            bag = out / f"open_{input_name}"
+            _identify(session, f"ident_fit_{input_name.lower()}", bag, input_name, f0, f1)
+            bags.append(bag)
+    finally:
+        session.close()
+    return bags
+
+
+def _run_fit(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "flexhinge_fit.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+
+
+@pytest.fixture(scope="session")
+def fitted_path(rig_bags, tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("fitted") / "fitted.toml"
+    done = _run_fit(*map(str, rig_bags), "-o", str(path))
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr and "ERROR" not in done.stderr
+    return path
+
+
+@pytest.mark.timeout(1800)
+def test_fitted_calibration_recovers_the_rig(fitted_path):
+    from flexhinge_fit.prediction import plant_figures
+    from flexhinge_plant.calibration import load_calibration
+    from flexhinge_plant.plant_model import load_model
+
+    calibration = load_calibration(fitted_path)  # the plant's own loader and validator
+    assert calibration.deflection_deg == DEFLECTIONS_DEG
+    assert calibration.meta.parasitic_mode in calibration.mode_names
+    fitted, rig = load_model(fitted_path), load_model("rig")
+    for deg in DEFLECTIONS_DEG:
+        got, truth = plant_figures(fitted, deg), plant_figures(rig, deg)
+        assert got.omega_par_hz == pytest.approx(truth.omega_par_hz, rel=0.01)
+        assert abs(got.peak_f_z1_db - truth.peak_f_z1_db) < 1.0
+        assert got.gm_ppf == pytest.approx(truth.gm_ppf, rel=0.05)
+        assert got.gm_rfc == pytest.approx(truth.gm_rfc, rel=0.05)
+    # the fitted delays of the piezo channels are the rig's 0.15 ms (its F channel is an 800 Hz
+    # low-pass, to first order a delay of 1 / (2 pi 800 Hz) = 0.2 ms)
+    for channel in calibration.actuators[2:]:
+        assert channel.delay_s == pytest.approx(0.15e-3, rel=0.05)
+    assert 0.1e-3 < calibration.actuators[1].delay_s < 0.3e-3
+
+
+@pytest.mark.timeout(1800)
+def test_fitted_model_predicts_the_damped_rig(fitted_path):
+    """PPF and RFC closed with the fitted model's gm and omega_par, predicted on the fitted
+    model and evaluated on the rig calibration (the emulated hardware) by the same sampled-loop
+    computation: the same verdict, peak reductions within 1 dB.  The measurement on the running
+    graph is checked at one deflection in the next test."""
+    from flexhinge_fit.prediction import absolute_law, sampled_loop
+    from flexhinge_plant.plant_model import load_model
+
+    fitted, rig = load_model(fitted_path), load_model("rig")
+    for deg in DEFLECTIONS_DEG:
+        for law, point in (("ppf", PPF_POINT), ("rfc", RFC_POINT)):
+            gains = absolute_law(fitted, deg, law, point)
+            predicted = sampled_loop(fitted, deg, law, *gains)
+            actual = sampled_loop(rig, deg, law, *gains)
+            assert predicted.stable == actual.stable, (deg, law)
+            if actual.stable:
+                assert abs(predicted.peak_reduction_db - actual.peak_reduction_db) < 1.0
+    # as on the thesis' hardware: PPF damps, RFC is unstable on the sampled rig
+    assert sampled_loop(rig, 5.7, "ppf", *absolute_law(fitted, 5.7, "ppf", PPF_POINT)).stable
+    assert not sampled_loop(rig, 5.7, "rfc", *absolute_law(fitted, 5.7, "rfc", RFC_POINT)).stable
+
+
+@pytest.mark.timeout(1800)
+def test_holdout_check_predicts_the_middle_deflection(rig_bags, tmp_path):
+    from flexhinge_fit import holdout_check, load_measurements
+
+    measurements = load_measurements(rig_bags)
+    result = holdout_check(measurements, [0.0, 8.5])
+    data = json.loads(json.dumps(result.to_dict()))
+    assert data["fit_deflections_deg"] == [0.0, 8.5]
+    assert data["predicted_deflections_deg"] == [5.7]
+    quantities = {row["quantity"]: row for row in data["rows"]}
+    assert set(quantities) == {"omega_par_hz", "peak_f_z1_db", "gm_ppf", "ppf_peak_reduction_db"}
+    for row in data["rows"]:
+        assert math.isfinite(row["predicted"]) and math.isfinite(row["measured"])
+        assert row["error"] == pytest.approx(row["predicted"] - row["measured"])
+    # measured at 5.7 deg: the rig's 36.7 Hz; gm hardly moves with the deflection
+    assert quantities["omega_par_hz"]["measured"] == pytest.approx(36.7, rel=0.01)
+    assert abs(quantities["gm_ppf"]["relative_error"]) < 0.05
+    done = _run_fit(*map(str, rig_bags), "--hold-out", "5.7", "--json", str(tmp_path / "h.json"))
+    assert done.returncode == 0, done.stderr
+    assert "held-out check: fitted at 0, 8.5 deg, predicted at 5.7 deg" in done.stdout
+    assert json.loads((tmp_path / "h.json").read_text())["predicted_deflections_deg"] == [5.7]
+
+
+@pytest.mark.timeout(1800)
+def test_bags_that_cannot_support_a_fit_get_one_line(rig_bags, tmp_path):
+    out = tmp_path / "never.toml"
+    missing = _run_fit(str(rig_bags[0]), str(rig_bags[1]), "-o", str(out))
+    assert missing.returncode == 2
+    lines = missing.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in missing.stderr
+    assert "V2a -> V2b" in lines[0] and "missing" in lines[0] and "Hz" in lines[0]
+    strict = _run_fit(*map(str, rig_bags), "-o", str(out), "--min-coherence", "0.99999")
+    assert strict.returncode == 2
+    (line,) = strict.stderr.strip().splitlines()
+    assert "coherence" in line and "->" in line and " Hz" in line
+    assert not out.exists()
+
+
+def test_vector_fitting_recovers_the_sampled_rig_poles():
+    """On exact sampled-rig responses the z-domain fit finds every mode the channels see."""
+    from flexhinge_fit.vector_fit import starting_poles, vector_fit
+    from flexhinge_plant.plant_model import load_model
+    from flexhinge_tuning.simulate import sampled_response
+
+    model, fs = load_model("rig"), 2000.0
+    f = np.arange(10.0, 951.0, 2.0)
+    data = np.vstack([sampled_response(model, 5.7, name, f, fs)[[3, 4]] for name in ("V1a", "V2a")])
+    fit = vector_fit(np.exp(2j * np.pi * f / fs), data, 1 / np.abs(data), starting_poles(f, fs, 12))
+    s = np.log(fit.poles[fit.poles.imag > 0]) * fs
+    found = np.abs(s) / (2 * np.pi)
+    for truth in (36.7, 146.0, 210.0, 290.0, 345.0, 750.0):
+        assert np.min(np.abs(found / truth - 1)) < 1e-4, truth
+    assert fit.rms_error < 1e-6
