@@ -1,6 +1,7 @@
 """The package dependencies run one way: interface and runtime <- plant <- control <- ident,
 tuning <- the applications (bringup, foxglove, fit, robustness; ``docs/architecture.md``). Every
-import of every module is checked, including the ones inside functions."""
+import of every module is checked, including the ones inside functions. ``flexhinge_fit`` sits on
+top of the experiment's bring-up (it identifies the rig to validate a fit)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ LAYERS = {
     "flexhinge_bringup": 5,
     "flexhinge_robustness": 5,
     "flexhinge_foxglove": 5,
+    "flexhinge_fit": 6,
 }
 
 
