@@ -149,10 +149,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point; returns the exit status."""
     args = _parser().parse_args(argv)
     from flexhinge_plant.calibration import ModelFileError
+    from flexhinge_tuning import TuningInputError
 
     try:
         return _run(args)
-    except (ModelFileError, _ArgumentError, OSError, TimeoutError) as exc:
+    except (ModelFileError, TuningInputError, _ArgumentError, OSError, TimeoutError) as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

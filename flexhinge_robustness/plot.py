@@ -46,16 +46,15 @@ def _ecdf_panel(ax, result: RobustnessResult, what: str, scale: float, label: st
             frac = np.arange(1, values.size + 1) / getattr(result, what)[k].size
             ax.step(values, frac, where="post", color=f"C{k}", label=law.upper())
         nominal = [scale * getattr(s, f"nominal_{what}") for s in result.settings[k].per_deflection]
-        for v in nominal:
-            ax.axvline(v, color=f"C{k}", ls=":", lw=0.8)
+        for j, v in enumerate(nominal):
+            label = "nominal, per deflection" if j == k == 0 else None
+            ax.axvline(v, color=f"C{k}", ls=":", lw=0.8, label=label)
     ax.set_xlabel(label)
     ax.set_ylabel("fraction of samples x deflections")
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
-    ax.set_title(
-        "ECDF; unstable loops have none, so a curve ends below 1 (dotted: nominal)", fontsize=9
-    )
+    ax.set_title("ECDF (unstable loops missing: a curve ends below 1)", fontsize=9)
 
 
 def robustness_plot(result: RobustnessResult, path: str | Path) -> Path:

@@ -85,7 +85,7 @@ def _drivers(result: RobustnessResult) -> list[str]:
         if not bad.any():
             continue
         parts = [
-            f"{name} {np.median(v[bad]):.3g} (all samples {np.median(v):.3g})"
+            f"{name} {np.median(v[bad]):.4g} (all samples {np.median(v):.4g})"
             for name, v in quantities.items()
         ]
         share = 100.0 * has_extra[bad].mean()
