@@ -51,7 +51,10 @@ DAMPING_LAWS: tuple[str, ...] = tuple(law for law in LAWS if law != "off")
 """The laws a study covers by default: every law of :mod:`flexhinge_control.resonant` but off."""
 
 SAMPLES_PER_TASK = 8
-"""Samples one task evaluates (a few seconds of work: scheduling stays negligible)."""
+"""Most samples one task evaluates (seconds of work: scheduling stays negligible)."""
+
+TASKS_PER_WORKER = 4
+"""Fewest tasks per worker thread a study is split into (so that no worker idles at the end)."""
 
 
 @dataclass(frozen=True)
@@ -397,7 +400,7 @@ def robustness_response(
     settings: Mapping[str, Sequence[float]] | None = None,
     ms_loop: str = "a",
     ms_min: float = 0.3,
-    samples_per_task: int = SAMPLES_PER_TASK,
+    samples_per_task: int | None = None,
 ) -> RobustnessResult:
     """Run the Monte Carlo study on a ``dask.distributed`` client.
 
@@ -424,8 +427,9 @@ def robustness_response(
     ms_loop, ms_min : str, float
         The tuner's sensitivity constraint (``ms_loop`` is also the loop whose ``1/Ms`` is
         recorded).
-    samples_per_task : int
-        Samples per task.
+    samples_per_task : int, optional
+        Samples per task (default: at most :data:`SAMPLES_PER_TASK`, and at least
+        :data:`TASKS_PER_WORKER` tasks per worker thread).  The numbers do not depend on it.
 
     Returns
     -------
@@ -459,6 +463,11 @@ def robustness_response(
     samples = draw_samples(unc, len(cal.mode_names), n_samples, seed)
     law_settings = tuple(client.gather(setting_futures))
     t0 = time.perf_counter()
+    if samples_per_task is None:
+        threads = max(1, sum(client.nthreads().values()))
+        samples_per_task = min(
+            SAMPLES_PER_TASK, math.ceil(n_samples / (TASKS_PER_WORKER * threads))
+        )
     starts = range(0, n_samples, samples_per_task)
     bounds = [(lo, min(lo + samples_per_task, n_samples)) for lo in starts]
     futures = client.map(
