@@ -49,6 +49,18 @@ Ranges, and why:
 ``transition_s``
     Crossfade time of a bumpless change, s, in [0, 1]; default 0.02 s (40
     samples at 2 kHz).  0 switches hard.
+``schedule``
+    Path of a deflection schedule (a table of ``omega_par(theta)`` and
+    ``gm(theta)``, see :mod:`flexhinge_control.schedule`); ``""`` (default)
+    = not scheduled.  With a schedule, ``omega_par_hz`` and ``gm`` follow the
+    measured stage angle (normalised parameterisation only).
+``schedule_rate_per_s``
+    Largest relative rate of change of the scheduled ``omega_par_hz`` and
+    ``gm``, 1/s, in (0, 100]; default 2 (the full stroke, 56 -> 30 Hz, in
+    0.3 s: faster than the nominal stage moves).
+``schedule_period_s``
+    Time between two scheduled updates, s, in [0.0005, 1]; default 0.02 s
+    (one crossfade: at most two laws run at once).
 """
 
 from __future__ import annotations
@@ -57,7 +69,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from flexhinge_control.resonant import LAWS, to_normalised
+from flexhinge_control.resonant import LAWS, to_absolute, to_normalised
 from flexhinge_runtime.params import (
     ParameterError,
     ParamSpec,
@@ -184,6 +196,32 @@ _SPECS: tuple[ParamSpec, ...] = (
         low=0.0,
         high=1.0,
     ),
+    ParamSpec(
+        "schedule",
+        str,
+        "",
+        "",
+        "deflection schedule file (omega_par_hz and gm follow the measured angle); '' = none",
+    ),
+    ParamSpec(
+        "schedule_rate_per_s",
+        float,
+        2.0,
+        "1/s",
+        "largest relative rate of change of the scheduled omega_par_hz and gm",
+        low=0.0,
+        high=100.0,
+        low_open=True,
+    ),
+    ParamSpec(
+        "schedule_period_s",
+        float,
+        0.02,
+        "s",
+        "time between two scheduled parameter updates",
+        low=0.0005,
+        high=1.0,
+    ),
 )
 
 DAMPER_SPECS: dict[str, ParamSpec] = spec_table(_SPECS)
@@ -213,21 +251,36 @@ class DamperSettings:
     output_min_v: float
     output_max_v: float
     transition_s: float
+    schedule: str
+    schedule_rate_per_s: float
+    schedule_period_s: float
     sample_rate_hz: float
+
+    def effective_parameters(self) -> tuple[float, float, float]:
+        """Absolute ``(K, zeta_c, omega_c_hz)`` the damper runs with (V/V, -, Hz).
+
+        The normalised form is converted by
+        :func:`flexhinge_control.resonant.to_absolute` (thesis eqs. 7-9).
+        """
+        if self.parameterisation == "normalised":
+            return to_absolute(
+                self.gain_ratio,
+                self.zeta_c,
+                self.freq_ratio,
+                gm=self.gm,
+                omega_par_hz=self.omega_par_hz,
+            )
+        return self.gain, self.zeta_c, self.omega_c_hz
 
     @property
     def effective_gain(self) -> float:
         """Absolute gain ``K`` the damper runs with (V/V)."""
-        if self.parameterisation == "normalised":
-            return self.gain_ratio * self.gm
-        return self.gain
+        return self.effective_parameters()[0]
 
     @property
     def effective_omega_c_hz(self) -> float:
         """Absolute controller frequency the damper runs with (Hz)."""
-        if self.parameterisation == "normalised":
-            return self.freq_ratio * self.omega_par_hz
-        return self.omega_c_hz
+        return self.effective_parameters()[2]
 
     def as_params(self) -> dict[str, Any]:
         """Return the declared parameters as a plain dict (no ``sample_rate_hz``)."""
@@ -256,7 +309,13 @@ def _cross_check(values: dict[str, Any], sample_rate_hz: float) -> None:
                     f"{name} must be set (> 0) to run law {law!r} with normalised parameters, "
                     f"got {values[name]:g}",
                 )
-        fc = values["freq_ratio"] * values["omega_par_hz"]
+        _, _, fc = to_absolute(
+            1.0,
+            values["zeta_c"],
+            values["freq_ratio"],
+            gm=values["gm"],
+            omega_par_hz=values["omega_par_hz"],
+        )
         if fc >= nyquist:
             raise ParameterError(
                 "freq_ratio",

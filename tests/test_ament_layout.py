@@ -22,6 +22,7 @@ NODE_PACKAGES = (
     "flexhinge_tuning",
     "flexhinge_bringup",
     "flexhinge_robustness",
+    "flexhinge_foxglove",
 )
 
 

@@ -1,6 +1,6 @@
 """The package dependencies run one way: interface and runtime <- plant <- control <- ident,
-tuning <- bringup, robustness (``docs/architecture.md``). Every import of every module is checked,
-including the ones inside functions."""
+tuning <- the applications (bringup, foxglove, fit, robustness; ``docs/architecture.md``). Every
+import of every module is checked, including the ones inside functions."""
 
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ LAYERS = {
     "flexhinge_tuning": 4,
     "flexhinge_bringup": 5,
     "flexhinge_robustness": 5,
+    "flexhinge_foxglove": 5,
 }
 
 
