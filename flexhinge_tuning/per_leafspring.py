@@ -21,8 +21,9 @@ damper B open, ``gm_B`` of V2a -> V2b with damper A open, by the tuner's definit
 * **Optimum.** As the thesis: the mean of the per-deflection minimisers, then evaluated at every
   deflection.
 
-The law's realisation and response come from the tuner's closed-loop module (one definition of
-the law, :mod:`flexhinge_control.resonant`); :func:`pair_closed_loop_batch` is the two-damper
+The law's realisation and response are its one definition
+(:func:`flexhinge_control.resonant.unit_realisation` and ``unit_response``);
+:func:`pair_closed_loop_batch` is the two-damper
 generalisation of :func:`.closed_loop.closed_loop_batch` (identical to it when A and B are equal,
 tested).
 """
@@ -38,15 +39,22 @@ from typing import Any
 
 import numpy as np
 
-from flexhinge_control.resonant import FEEDBACK_SIGN
+from flexhinge_control.resonant import (
+    FEEDBACK_SIGN,
+    TUNABLE_LAWS,
+    check_law,
+    unit_realisation,
+    unit_response,
+)
 from flexhinge_tuning import closed_loop as cl
 from flexhinge_tuning.errors import TuningInputError
+from flexhinge_tuning.grid import Grid
 from flexhinge_tuning.plant_props import (
     frd_gain_margin,
     model_gain_margin,
     peak_in_band,
 )
-from flexhinge_tuning.tuning import Grid, as_source
+from flexhinge_tuning.sources import as_source
 
 __all__ = [
     "PARAMETER_NAMES",
@@ -97,7 +105,7 @@ def pair_closed_loop_batch(sp: cl.SubPlant, law: str, gain, zeta, wc):
     gain, zeta, wc = (np.asarray(v, dtype=float).reshape(-1, 2) for v in (gain, zeta, wc))
     p, n = gain.shape[0], sp.n_states
     sign = FEEDBACK_SIGN[law]
-    parts = [cl._unit_controller(law, zeta[:, i], wc[:, i]) for i in range(2)]
+    parts = [unit_realisation(law, zeta[:, i], wc[:, i]) for i in range(2)]
     nc = parts[0][0].shape[1]
     ac = np.zeros((p, 2 * nc, 2 * nc))
     bc = np.zeros((p, 2 * nc, 2))
@@ -142,7 +150,7 @@ def pair_closed_loop_batch(sp: cl.SubPlant, law: str, gain, zeta, wc):
 def _law_pair(law: str, gain, zeta, wc, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Signed law responses (P, nf) of dampers A and B."""
     return tuple(
-        gain[:, i, None] * cl.law_response(law, zeta[:, i, None], wc[:, i, None], w[None])
+        gain[:, i, None] * unit_response(law, zeta[:, i, None], wc[:, i, None], w[None])
         for i in range(2)
     )
 
@@ -169,7 +177,7 @@ def single_loop_inv_ms(
     out = np.empty(np.size(gain))
     for lo in range(0, out.size, chunk):
         hi = min(lo + chunk, out.size)
-        c = gain[lo:hi, None] * cl.law_response(law, zeta[lo:hi, None], wc[lo:hi, None], w[None])
+        c = gain[lo:hi, None] * unit_response(law, zeta[lo:hi, None], wc[lo:hi, None], w[None])
         out[lo:hi] = np.abs(1.0 - c * g_ii[None]).min(axis=1)
     return out
 
@@ -593,8 +601,7 @@ def tune_per_leafspring(
     PerLeafspringResult
     """
     t0 = time.perf_counter()
-    if law not in cl._LAW_INDEX:
-        raise TuningInputError(f"law must be one of {tuple(cl._LAW_INDEX)}, got {law!r}")
+    check_law(law, TUNABLE_LAWS, TuningInputError)
     if grid_n < 2:
         raise TuningInputError(f"grid_n must be >= 2, got {grid_n}")
     if not 0 <= ms_min < 1:

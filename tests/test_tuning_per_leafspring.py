@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from flexhinge_control.resonant import continuous_ss
+from flexhinge_control.resonant import continuous_ss, unit_response
 from flexhinge_tuning import closed_loop as cl
 from flexhinge_tuning import per_leafspring as pl
 from flexhinge_tuning.simulate import model_frd
@@ -88,8 +88,8 @@ def test_sensitivity_bounds_of_loops_a_b_and_the_2x2_loop(src):
     assert same[0] == pytest.approx(ref_a[0], rel=1e-12)
     assert same[2] == pytest.approx(ref_mimo[0], rel=1e-12)
     # the 2x2 bound by numpy's SVD at every frequency
-    ca = gain[0, 0] * cl.law_response("ppf", zeta[0, 0], wc[0, 0], 2 * np.pi * f)
-    cb = gain[0, 1] * cl.law_response("ppf", zeta[0, 1], wc[0, 1], 2 * np.pi * f)
+    ca = gain[0, 0] * unit_response("ppf", zeta[0, 0], wc[0, 0], 2 * np.pi * f)
+    cb = gain[0, 1] * unit_response("ppf", zeta[0, 1], wc[0, 1], 2 * np.pi * f)
     ret = np.eye(2)[None] - np.stack([ca, cb], axis=1)[:, :, None] * np.moveaxis(g, -1, 0)
     sv = np.linalg.svd(ret, compute_uv=False)[:, -1]
     assert inv_ms[2] == pytest.approx(sv.min(), rel=1e-9)
