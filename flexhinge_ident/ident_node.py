@@ -19,14 +19,16 @@ One run:
    plant ran free (faster than a recorder in another process takes it) is neither recorded nor
    counted as drops;
 4. per deflection (`flexhinge_ident.ident_sequence`): set the holder's ``deflection_deg`` before
-   answering sample ``k``, wait until settled, play the periodic chirp, publish its definition on
-   ``/ident/excitation_definition``;
+   answering sample ``k``, wait until settled, play the periodic chirp (fixed periods, or measured:
+   until the coherence target is met) and publish its definition on
+   ``/ident/excitation_definition`` (measured: once judged, with what it claimed and achieved);
 5. record a short tail, finish the bag, restore ``required_commands``, the dampers and the setpoint,
    and shut down (exit code 0, or 1 with the reason if the run failed).
 
 A progress line on stderr shows the phase, the deflection, the chirp period and the bag.  SIGINT /
-SIGTERM finish the bag at once (the graph is then not restored: the plant declares the excitation
-channel lost after its ``command_timeout_s`` and goes on).
+SIGTERM finish the bag at once and restore the graph as in step 5 (`IdentNode.stop_requested`);
+a second signal, or a SIGKILL, leaves it unrestored: the plant then drops the excitation from its
+lockstep after its ``command_timeout_s`` and goes on.
 
 Start with ``flexhinge-ident`` (or ``ros2 run flexhinge_ident ident``).
 """
@@ -46,6 +48,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.task import Future
 from std_msgs.msg import String
 
 from flexhinge_ident import ident_topics
@@ -140,6 +143,7 @@ class IdentNode(Node):
         self._run_step0 = 0
         self._sync_deadline = 0.0
         self._closed = False
+        self._restored = Future()  # done once the graph is restored
         self._progress_tty = sys.stderr.isatty()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.1, self._tick, clock=steady)
@@ -366,7 +370,12 @@ class IdentNode(Node):
                 "the plant runs in real time: the run is not deterministic (lockstep is)"
             )
         self.sequence = IdentSequence(
-            self.chirp, s.deflections_deg, s.settle_s, s.settle_tolerance_deg, s.settle_timeout_s
+            self.chirp,
+            s.deflections_deg,
+            s.settle_s,
+            s.settle_tolerance_deg,
+            s.settle_timeout_s,
+            quality=s.quality,
         )
         plan = self._plan()
         self.writer = BagWriter(
@@ -430,6 +439,7 @@ class IdentNode(Node):
             "settle_s": s.settle_s,
             "settle_tolerance_deg": s.settle_tolerance_deg,
             "settle_timeout_s": s.settle_timeout_s,
+            "quality_target": dataclasses.asdict(s.quality) if s.quality else None,
             "plant_node": s.plant_node,
             "holder_node": s.holder_node,
             "damper_nodes": list(s.damper_nodes),
@@ -454,7 +464,8 @@ class IdentNode(Node):
         self._publish_excitation(self._last_answer)
 
     def _on_sample(self, data: bytes) -> None:
-        sec, nanosec, step, status, theta, *_ = self._sensor_codec.decode(data)
+        sec, nanosec, step, status, *outputs = self._sensor_codec.decode(data)
+        theta = outputs[0]
         if step == self._last_step:
             self._publish_excitation(self._last_answer)  # re-sent sample: same answer
             return
@@ -472,9 +483,9 @@ class IdentNode(Node):
                     self._restore()
             self._answer(sec, nanosec, step, 0.0)
             return
-        decision = self.sequence.on_sample(step, theta)
-        if decision.started is not None:
-            self._publish_definition(decision.started)
+        decision = self.sequence.on_sample(step, theta, tuple(outputs))
+        if decision.defined is not None:
+            self._publish_definition(decision.defined)
         if decision.finished:
             self.state = "tail"
             self._tail_left = max(1, round(_TAIL_S * self.chirp.sample_rate_hz))
@@ -494,7 +505,13 @@ class IdentNode(Node):
 
     def _publish_definition(self, segment: Any) -> None:
         s = self.settings
-        definition = self.chirp.definition(
+        played = dataclasses.replace(
+            self.chirp,
+            amplitude=segment.amplitude,
+            n_periods=segment.n_periods,
+            drop_periods=segment.drop_periods,
+        )
+        definition = played.definition(
             start_step=segment.start_step,
             deflection_deg=segment.deflection_deg,
             segment=segment.index,
@@ -503,7 +520,9 @@ class IdentNode(Node):
             settle_error_deg=segment.settle_error_deg,
             move_step=segment.move_step,
             loop=s.loop,
-            **s.chirp_extra,
+            earlier=segment.earlier,
+            quality=segment.quality,
+            **_scaled_extra(s.chirp_extra, segment.amplitude / (self.chirp.amplitude or 1.0)),
         )
         self.definitions.append(definition)
         self._definition_publisher.publish(String(data=json.dumps(definition, sort_keys=True)))
@@ -547,6 +566,8 @@ class IdentNode(Node):
         self._chain(steps, self._shutdown)
 
     def _shutdown(self) -> None:
+        if not self._restored.done():
+            self._restored.set_result(self.state == "restore")
         if self.state != "failed":
             self.state = "failed" if self.failure else "done"
         if self.state == "done":
@@ -579,12 +600,40 @@ class IdentNode(Node):
         elif self.state == "sync":
             self._print("sync: waiting until the plant waits for the excitation")
 
+    def stop_requested(self) -> Future | None:
+        """SIGINT / SIGTERM: finish the bag, then put the graph back as it was found.
+
+        Returns a future completed once ``required_commands``, the dampers and the setpoint are
+        restored (`flexhinge_runtime.node_runtime.wind_down` spins until then); ``None`` when
+        there is nothing to restore.  Meanwhile the node goes on answering the plant's samples
+        (with zero), so the lockstep does not wait for it.
+        """
+        if self.state == "restore":
+            return self._restored  # the run has ended and is restoring the graph already
+        interrupted = self.state in ("wait_graph", "snapshot", "configure", "sync", "run", "tail")
+        if not interrupted or not self.original:
+            return None
+        if not self.failure:
+            self.failure = f"interrupted in state {self.state}"
+            self.get_logger().warning(f"{self.failure}: finishing the bag, restoring the graph")
+        self._finish_recording()
+        self._restore()
+        return self._restored
+
     def close(self) -> None:
         """Finish the bag (on shutdown, Ctrl-C or SIGTERM included)."""
         if self._closed:
             return
         self._closed = True
-        interrupted = self.state in ("wait_graph", "snapshot", "configure", "run", "tail")
+        interrupted = self.state in (
+            "wait_graph",
+            "snapshot",
+            "configure",
+            "sync",
+            "run",
+            "tail",
+            "restore",
+        )
         if interrupted and not self.failure:
             self.failure = f"interrupted in state {self.state}"
         if self.writer is None:
@@ -592,15 +641,29 @@ class IdentNode(Node):
                 self._print("interrupted before the run started: no bag written", final=True)
             return
         self._finish_recording()
-        if interrupted and self.original:
+        if (
+            interrupted
+            and self.original
+            and not self._restored.done()
+            or (self._restored.done() and not self._restored.result())
+        ):
             plant = self.original.get(self._client(self.settings.plant_node).remote_node_name, {})
             self._print(
-                "interrupted: the graph was not restored; the plant declares the excitation lost "
-                "after its command_timeout_s and goes on. Restore with: flexhinge-param set "
+                "interrupted: the graph was not restored; the plant drops the excitation from "
+                "its lockstep after its command_timeout_s and goes on. Restore with: "
+                "flexhinge-param set "
                 f"{self.settings.plant_node} required_commands:="
                 f"{plant.get('required_commands', '')!r}",
                 final=True,
             )
+
+
+def _scaled_extra(extra: dict[str, Any], factor: float) -> dict[str, Any]:
+    """The chirp's extra keys at a raised amplitude (the coil current scales with the force)."""
+    out = dict(extra)
+    if "coil_current_a" in out and factor != 1.0:
+        out["coil_current_a"] = out["coil_current_a"] * factor
+    return out
 
 
 def main(args: Sequence[str] | None = None) -> int:
