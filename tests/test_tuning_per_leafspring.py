@@ -136,3 +136,22 @@ def test_six_parameter_search_on_frf_data_finds_the_models_optimum(src, model_re
     assert r.evaluations[0].h2_reduction == pytest.approx(
         model_result.evaluations[0].h2_reduction, abs=5e-3
     )
+
+
+def test_command_line_per_leafspring(tmp_path):
+    import json
+    import subprocess
+
+    done = subprocess.run(
+        ["flexhinge-tune", "--per-leafspring", "--law", "ppf", "--deflections", "8.5"]
+        + ["--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "PPF on 'model' per leafspring" in done.stdout and "identical" in done.stdout
+    (result,) = json.loads((tmp_path / "per_leafspring.json").read_text())
+    assert set(result["optimum"]) == set(pl.PARAMETER_NAMES)
+    (row,) = result["evaluations"]
+    assert row["stable"] and min(row["inv_ms"].values()) >= 0.3 - 1e-3
