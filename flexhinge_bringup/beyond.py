@@ -80,6 +80,8 @@ class BeyondContext:
     out: Path
     common: dict[str, Any]
     log: Callable[[str], None]
+    measured_open: dict[str, Any] | None = None
+    measured_closed: dict[str, Any] | None = None
 
 
 def _apply(session: Any, settings: Mapping[str, Mapping[str, Any]]) -> None:
@@ -90,7 +92,9 @@ def _apply(session: Any, settings: Mapping[str, Mapping[str, Any]]) -> None:
 def _closed_loop(ctx: BeyondContext, run: BeyondRun, name: str, deflections: Sequence[float]):
     """Identify F in closed loop with the dampers as set; record each deflection in ``run``."""
     common = {**ctx.common, "deflections": tuple(deflections), "loop": "closed"}
-    record = ctx.identify(ctx.session, name, ctx.bags / name, input_name="F", **common)
+    record = ctx.identify(
+        ctx.session, name, ctx.bags / name, input_name="F", measured=ctx.measured_closed, **common
+    )
     fault = ctx.session.plant.fault
     stable = not record.faults and not fault
     closed = ctx.frfs(record) if stable else {}
@@ -227,7 +231,12 @@ def run_beyond(ctx: BeyondContext, ppf_optimum: Sequence[float]) -> dict[str, An
     ctx.log("5. beyond the thesis: per-leafspring and deflection-scheduled PPF on the rig")
     common = {**ctx.common, "deflections": tuple(sorted(ctx.props)), "loop": "partially_open"}
     record = ctx.identify(
-        ctx.session, "ident_open_v2a", ctx.bags / "open_loop_V2a", input_name="V2a", **common
+        ctx.session,
+        "ident_open_v2a",
+        ctx.bags / "open_loop_V2a",
+        input_name="V2a",
+        measured=ctx.measured_open,
+        **common,
     )
     open_v2a = ctx.frfs(record)
     runs = [run_per_leafspring(ctx, open_v2a)]

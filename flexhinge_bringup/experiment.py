@@ -496,6 +496,10 @@ def run_experiment(
                 out,
                 dict(period_s=period_s, n_periods=n_periods, settle_s=settle_s, log=log),
                 log,
+                measured_open={**measured_mode, "max_amplitude_factor": 1.0}
+                if measured_mode
+                else None,
+                measured_closed=closed_mode,
             )
             computed = run_beyond(ctx, results["ppf"].optimum)
         session.set("nominal_holder", deflection_deg=0.0)
