@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from flexhinge_control.resonant import continuous_ss
+from flexhinge_control.resonant import continuous_ss, unit_response
 from flexhinge_tuning import closed_loop as cl
 from flexhinge_tuning import per_leafspring as pl
 from flexhinge_tuning.tuning import FrdSource, ModelSource
@@ -88,8 +88,8 @@ def test_sensitivity_bounds_of_loops_a_b_and_the_2x2_loop(src):
     assert same[0] == pytest.approx(ref_a[0], rel=1e-12)
     assert same[2] == pytest.approx(ref_mimo[0], rel=1e-12)
     # the 2x2 bound by numpy's SVD at every frequency
-    ca = gain[0, 0] * cl.law_response("ppf", zeta[0, 0], wc[0, 0], 2 * np.pi * f)
-    cb = gain[0, 1] * cl.law_response("ppf", zeta[0, 1], wc[0, 1], 2 * np.pi * f)
+    ca = gain[0, 0] * unit_response("ppf", zeta[0, 0], wc[0, 0], 2 * np.pi * f)
+    cb = gain[0, 1] * unit_response("ppf", zeta[0, 1], wc[0, 1], 2 * np.pi * f)
     ret = np.eye(2)[None] - np.stack([ca, cb], axis=1)[:, :, None] * np.moveaxis(g, -1, 0)
     sv = np.linalg.svd(ret, compute_uv=False)[:, -1]
     assert inv_ms[2] == pytest.approx(sv.min(), rel=1e-9)
@@ -136,3 +136,22 @@ def test_six_parameter_search_on_frf_data_finds_the_models_optimum(src, model_re
     assert r.evaluations[0].h2_reduction == pytest.approx(
         model_result.evaluations[0].h2_reduction, abs=5e-3
     )
+
+
+def test_command_line_per_leafspring(tmp_path):
+    import json
+    import subprocess
+
+    done = subprocess.run(
+        ["flexhinge-tune", "--per-leafspring", "--law", "ppf", "--deflections", "8.5"]
+        + ["--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "PPF on 'model' per leafspring" in done.stdout and "identical" in done.stdout
+    (result,) = json.loads((tmp_path / "per_leafspring.json").read_text())
+    assert set(result["optimum"]) == set(pl.PARAMETER_NAMES)
+    (row,) = result["evaluations"]
+    assert row["stable"] and min(row["inv_ms"].values()) >= 0.3 - 1e-3
