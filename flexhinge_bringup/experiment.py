@@ -389,9 +389,9 @@ def run_experiment(
             )
             open_loop[name] = frf_at_each_deflection(record, fs)
         open_f, open_v = open_loop["F"], open_loop["V1a"]
-        # closed loop: the amplitude as tuned for, a shorter transient budget (a loop that trips
-        # the plant gives no coherence however long it is excited)
-        closed_mode = {**measured_mode, "max_transient_s": 8.0} if measured_mode else None
+        # closed loop: fixed periods, one dropped (the damped loops settle within a period and
+        # reached coherence 0.99 so; a loop that trips the plant gives none however long it runs)
+        closed_mode = None
         props = {}
         for deg in DEFLECTIONS_DEG:
             f = open_f[deg].freq_hz

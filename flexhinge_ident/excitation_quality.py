@@ -11,7 +11,9 @@ number of periods; after every complete period of the periodic chirp it asks an
    ``d_k r / (1 - r)`` with ``r = d_k / d_{k-1}`` (`remaining_transient`): with 0.5 % damping at
    10 Hz, ``r`` is 0.73 for a 1 s period and the plain change ``d_k`` would understate the rest
    threefold.  The periods up to the first one whose estimated rest is below
-   ``settle_tolerance`` are dropped; after ``max_transient_periods`` the judge keeps anyway.
+   ``settle_tolerance``, or the first whose change is no smaller than the one before (the
+   transient is then below the noise and the coherence test takes over), are dropped; after
+   ``max_transient_periods`` the judge keeps anyway.
 2. **Coherence.**  Over the last ``kept_periods`` periods (segment = one period, rectangular
    window: leakage free in steady state) the H1 coherence of every claimed channel must reach
    ``coherence_min`` on every excited bin of the band (`band_coherence`; bins whose input level
@@ -21,7 +23,9 @@ number of periods; after every complete period of the periodic chirp it asks an
 3. **More periods, then more amplitude.**  If the coherence is short, the window slides on by one
    period (a transient that outlived the settling test leaves it) until the transient budget is
    used; then the amplitude is raised by ``amplitude_step`` up to ``max_amplitude_factor`` times
-   the nominal one and settling starts again (the change of amplitude is a new transient).  When
+   the nominal one and settling starts again (the change of amplitude is a new transient).  A
+   window of wholly new periods that does no better than the one before it (``STALL_GAIN``)
+   means the shortfall is noise, and the amplitude is raised at once.  When
    nothing is left to try, the judge stops and says the target was not met, with the worst bins.
 
 The verdict (`Verdict`) is what the identification writes into the bag's excitation definition.
@@ -47,6 +51,9 @@ __all__ = [
     "remaining_transient",
 ]
 
+#: Least rise of the worst coherence from one window to the next disjoint one that counts as
+#: progress (below it, more periods at the same amplitude are not tried).
+STALL_GAIN = 0.01
 #: Bins named in a verdict that misses its target (the lowest coherence first).
 WORST_BINS_LISTED = 5
 
@@ -318,6 +325,7 @@ class ExcitationJudge:
         self._u: list[np.ndarray] = []
         self._y: list[np.ndarray] = []
         self._changes: list[float] = []
+        self._worst: list[float] = []  # least coherence of each judged window
         self._settled_at: int | None = None
 
     @property
@@ -348,7 +356,9 @@ class ExcitationJudge:
             bins = excited_bins(self._u[-1], self.fs, t.band_hz, t.min_input_level)
             change = period_change(self._y[-2], self._y[-1], bins)
             self._changes.append(float(np.max(change)))
-            if remaining_transient(self._changes) <= t.settle_tolerance:
+            rest = remaining_transient(self._changes)
+            at_floor = len(self._changes) >= 2 and self._changes[-1] >= self._changes[-2]
+            if rest <= t.settle_tolerance or at_floor:
                 self._settled_at = n  # periods 0 .. n-1 are the transient
                 self.verdict.settled = True
         first = self._settled_at if self._settled_at is not None else n
@@ -367,10 +377,11 @@ class ExcitationJudge:
             t.min_input_level,
         )
         self._record(freq, coh, start)
+        self._worst.append(float(coh.min()) if coh.size else 0.0)
         if self.verdict.met:
             self.verdict.reason = "coherence target met"
             return Action("stop", self.amplitude_factor)
-        if budget_left:
+        if budget_left and not self._stalled():
             return Action("continue", self.amplitude_factor)  # slide the window by one period
         if self.amplitude_factor < t.max_amplitude_factor:
             self._raise()
@@ -397,6 +408,12 @@ class ExcitationJudge:
             for c, i, j in sorted(bad)[:WORST_BINS_LISTED]
         ]
 
+    def _stalled(self) -> bool:
+        """Whether a window of wholly new periods did no better than the one before it: what is
+        short is then noise, which more periods at this amplitude do not remove."""
+        k = self.target.kept_periods
+        return len(self._worst) > k and self._worst[-1] <= self._worst[-1 - k] + STALL_GAIN
+
     def _raise(self) -> None:
         t, v = self.target, self.verdict
         v.amplitude_factor = min(t.max_amplitude_factor, v.amplitude_factor * t.amplitude_step)
@@ -404,4 +421,5 @@ class ExcitationJudge:
         self._u.clear()
         self._y.clear()
         self._changes.clear()
+        self._worst.clear()
         self._settled_at = None

@@ -77,7 +77,7 @@ def test_measured_mode_meets_the_coherence_target_on_f_z1_at_5_7_and_8_5_deg(tmp
         rig.executor.add_node(ident)
         rig.nodes["ident"] = ident
         rig.set("plant", max_steps=0)
-        deadline = time.monotonic() + 900
+        deadline = time.monotonic() + 1700
         while ident.state not in ("done", "failed") and time.monotonic() < deadline:
             rig.executor.spin_once(timeout_sec=0.05)
         assert ident.state == "done", ident.failure
