@@ -177,3 +177,67 @@ def test_the_target_refuses_settings_that_make_coherence_meaningless():
         QualityTarget(coherence_min=1.0)
     with pytest.raises(ValueError, match="max_amplitude_factor"):
         QualityTarget(max_amplitude_factor=0.5)
+
+
+def test_the_sequence_in_measured_mode_plays_until_the_judge_stops_and_describes_what_it_played():
+    """IdentSequence with a target: the chirp goes on period after period, a raise restarts the
+    segment at the new amplitude, and the definition is final when the segment completes."""
+    from flexhinge_ident.ident_sequence import IdentSequence
+
+    chirp = ChirpSpec(amplitude=1.0, f0_hz=10.0, f1_hz=200.0, period_s=1.0, sample_rate_hz=FS)
+    target = QualityTarget(
+        coherence_min=0.95,
+        channels=("z1",),
+        kept_periods=3,
+        max_transient_periods=4,
+        max_amplitude_factor=2.0,
+    )
+    sequence = IdentSequence(chirp, (0.0,), 0.1, 0.0, 1.0, quality=target)
+    system = _modes((40.0,))
+    rng = np.random.default_rng(3)
+    x = np.zeros(system.A.shape[0])
+    answers, defined, step, last = {}, [], 0, 0.0
+    while not sequence.done and step < 200 * P:
+        y = float((system.C @ x)[0]) + 0.05 * rng.standard_normal()  # noisy: needs the raise
+        decision = sequence.on_sample(step, 0.0, (0.0, y, 0.0, 0.0, 0.0))
+        if decision.defined is not None:
+            defined.append(decision.defined)
+        answers[step] = last = decision.excitation
+        x = system.A @ x + system.B[:, 0] * last
+        step += 1
+    (segment,) = sequence.segments
+    assert defined == [segment]
+    assert segment.quality is not None and segment.quality["amplitude_factor"] == 2.0
+    (before,) = segment.earlier  # the periods at the nominal amplitude, before the raise
+    assert before["amplitude"] == 1.0 and before["start_step"] + before["periods"] * P == (
+        segment.start_step
+    )
+    assert segment.amplitude == 2.0
+    assert segment.end_step == segment.start_step + segment.n_periods * P
+    played = np.array([answers[k] for k in range(segment.start_step, segment.end_step)])
+    assert np.array_equal(played, np.tile(2.0 * chirp.period(), segment.n_periods))
+    assert segment.n_periods - segment.drop_periods == 3
+
+
+@pytest.mark.parametrize(
+    ("option", "field"),
+    [
+        (["--kept", "2"], "kept_periods"),
+        (["--coherence", "1.0"], "coherence_target"),
+        (["--max-amplitude", "0.5"], "max_amplitude_factor"),
+        (["--sweep-margin", "-0.1"], "sweep_margin"),
+    ],
+)
+def test_the_measured_mode_options_refuse_bad_values_in_one_line(option, field, tmp_path):
+    import subprocess
+    import sys
+
+    run = subprocess.run(
+        [sys.executable, "-m", "flexhinge_ident.ident_cli", *option, "-o", str(tmp_path / "b")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 2, run.stderr
+    assert field in run.stderr and "Traceback" not in run.stderr
+    assert not (tmp_path / "b").exists()
