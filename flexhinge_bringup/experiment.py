@@ -23,9 +23,9 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
+import shutil
 import sys
 import threading
 import time
@@ -36,8 +36,12 @@ from typing import Any
 
 import numpy as np
 
+from flexhinge_runtime.arguments import OneLineParser, number, print_error, spec_type
+
 DEFLECTIONS_DEG = (0.0, 2.8, 5.7, 8.5)
 TUNE_DEFLECTIONS_DEG = (2.8, 5.7, 8.5)
+RIG_CALIBRATION = "rig"
+"""The calibration of the emulated plant the experiment measures on (the thesis' hardware)."""
 #: ident input name -> column of the applied-actuator row (torque, force, v1a, v2a)
 _APPLIED_COLUMN = {"M": 0, "F": 1, "V1a": 2, "V2a": 3}
 _OUTPUTS = ("theta", "z1", "z2", "V1b", "V2b")
@@ -330,6 +334,7 @@ def run_experiment(
     n_periods: int = 4,
     settle_s: float = 2.0,
     grid: int = 15,
+    beyond: bool = True,
     log: Callable[[str], None] = print,
     coherence: float = MEASURED["coherence_target"],
 ) -> dict[str, Any]:
@@ -351,11 +356,11 @@ def run_experiment(
     session = RigSession(
         [
             "-p",
-            "plant:model:=rig",
+            f"plant:model:={RIG_CALIBRATION}",
             "-p",
-            "nominal_holder:calibration:=rig",
+            f"nominal_holder:calibration:={RIG_CALIBRATION}",
             "-p",
-            "shaker_holder:calibration:=rig",
+            f"shaker_holder:calibration:={RIG_CALIBRATION}",
             "-p",
             "plant:max_steps:=0",
         ]
@@ -468,6 +473,7 @@ def run_experiment(
                         law,
                         (gain_ratio, zeta_c, freq_ratio),
                         stable=stable,
+                        plant=RIG_CALIBRATION,
                     )
                 )
                 log(
@@ -478,6 +484,23 @@ def run_experiment(
                     session.set(damper, law="off")
                 if session.plant.fault:
                     log(f"  reset: {session.reset_fault()}")
+        computed = None
+        if beyond:  # flexhinge_bringup.beyond: per-leafspring and scheduled PPF on the rig
+            from flexhinge_bringup.beyond import BeyondContext, run_beyond
+
+            ctx = BeyondContext(
+                session,
+                identify,
+                lambda record: frf_at_each_deflection(record, fs),
+                open_f,
+                open_v,
+                props,
+                bags,
+                out,
+                dict(period_s=period_s, n_periods=n_periods, settle_s=settle_s, log=log),
+                log,
+            )
+            computed = run_beyond(ctx, results["ppf"].optimum)
         session.set("nominal_holder", deflection_deg=0.0)
     finally:
         session.close()
@@ -513,6 +536,14 @@ def run_experiment(
         "| deg | omega_par [Hz] | gm (PPF) | PPF | RFC |",
         "| --- | --- | --- | --- | --- |",
     ]
+    if computed is not None:
+        from flexhinge_bringup.beyond import render_beyond
+
+        identical = {m.deflection_deg: m.closed_loop for m in measured if m.law == "ppf"}
+        content["beyond_thesis"], section = render_beyond(
+            out, computed, {d: f for d, f in identical.items() if f is not None}
+        )
+        path.write_text(json.dumps(content, indent=2, default=_json_default))
     for deg, (f_par, gm) in props.items():
         flags = [
             "stable" if stability[law][deg] else "**UNSTABLE** (plant tripped)"
@@ -520,6 +551,8 @@ def run_experiment(
         ]
         lines.append(f"| {deg:g} | {f_par:.2f} | {gm:.2f} | {flags[0]} | {flags[1]} |")
     lines += figures["markdown"]
+    if computed is not None:
+        lines += section
     with open(out / "report.md", "a") as md:
         md.write("\n".join(lines) + "\n")
     log(f"done in {summary['elapsed_s']:.0f} s: {out / 'report.md'} and {out / 'report.json'}")
@@ -560,32 +593,73 @@ def _json_default(value: Any) -> Any:
     return str(value)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``flexhinge-experiment``."""
-    parser = argparse.ArgumentParser(
-        prog="flexhinge-experiment", description=__doc__.split("\n\n")[0]
-    )
+def build_parser() -> OneLineParser:
+    """The command line; the chirp options are checked by the identification's declarations."""
+    from flexhinge_ident.params import IDENT_SPECS
+
+    parser = OneLineParser(prog="flexhinge-experiment", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("out"), help="output folder")
-    parser.add_argument("--period", type=float, default=1.0, help="chirp period, s")
-    parser.add_argument("--periods", type=int, default=4, help="chirp periods (first dropped)")
-    parser.add_argument("--settle", type=float, default=2.0, help="settling time, s of rig time")
-    parser.add_argument("--grid", type=int, default=15, help="tuning grid points per axis")
+    period, periods, settle = (IDENT_SPECS[n] for n in ("period_s", "n_periods", "settle_s"))
+    parser.add_argument(
+        "--period",
+        type=spec_type(period),
+        default=1.0,
+        help=f"chirp period, s, {period.range_text()}",
+    )
+    parser.add_argument(
+        "--periods",
+        type=spec_type(periods),
+        default=4,
+        help=f"chirp periods, the first dropped, {periods.range_text()}",
+    )
+    parser.add_argument(
+        "--settle",
+        type=spec_type(settle),
+        default=2.0,
+        help=f"settling time, s of rig time, {settle.range_text()}",
+    )
+    parser.add_argument(
+        "--grid", type=number("grid", 15, low=2), default=15, help="tuning grid points per axis"
+    )
+    parser.add_argument(
+        "--no-beyond",
+        action="store_true",
+        help="skip 'Beyond the thesis' (per-leafspring and scheduled PPF on the rig)",
+    )
     parser.add_argument(
         "--coherence",
-        type=float,
+        type=number("coherence", MEASURED["coherence_target"], low=0.0, high=1.0),
         default=MEASURED["coherence_target"],
-        help="identification coherence target over 10-200 Hz (0 = fixed --periods, one dropped)",
+        help="identification coherence target over 10-200 Hz, 0..1 (0 = fixed --periods, one "
+        "dropped)",
     )
-    args = parser.parse_args(argv)
-    run_experiment(
-        args.out,
-        period_s=args.period,
-        n_periods=args.periods,
-        settle_s=args.settle,
-        grid=args.grid,
-        log=lambda text: print(text, flush=True),
-        coherence=args.coherence,
-    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``flexhinge-experiment``.
+
+    A bad option or a run refused for its settings gets one line and exit status 2; an output
+    folder the run created and left empty is removed again.
+    """
+    args = build_parser().parse_args(argv)
+    created = not args.out.exists()
+    try:
+        run_experiment(
+            args.out,
+            period_s=args.period,
+            n_periods=args.periods,
+            settle_s=args.settle,
+            grid=args.grid,
+            beyond=not args.no_beyond,
+            log=lambda text: print(text, flush=True),
+            coherence=args.coherence,
+        )
+    except ValueError as err:
+        return print_error("flexhinge-experiment", err)
+    finally:
+        if created and args.out.is_dir() and not any(p.is_file() for p in args.out.rglob("*")):
+            shutil.rmtree(args.out)
     return 0
 
 
