@@ -53,6 +53,9 @@ MEASURED = {
     "kept_periods": 4,
     "max_transient_s": 20.0,
 }
+#: Wall time one identification run may take (a measured run at four deflections is up to
+#: ~300 s of rig time; a loaded host steps the lockstep rig at a few hundred steps per second).
+IDENT_TIMEOUT_S = 7200.0
 #: How far each input's amplitude may be raised (the piezo sensors' ADC range bounds V1a).
 MAX_AMPLITUDE_FACTOR = {"F": 4.0, "M": 4.0, "V1a": 1.0}
 #: The thesis' figures drawn from the open-loop bags: file, input, output, caption.
@@ -316,7 +319,7 @@ def identify(
     started = time.monotonic()
     try:
         while ident.state not in ("done", "failed"):
-            if time.monotonic() - started > 900:
+            if time.monotonic() - started > IDENT_TIMEOUT_S:
                 raise TimeoutError(f"identification {name} did not finish")
             time.sleep(0.05)
         if ident.state == "failed":
