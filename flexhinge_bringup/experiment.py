@@ -53,6 +53,9 @@ MEASURED = {
     "kept_periods": 4,
     "max_transient_s": 20.0,
 }
+#: Wall time one identification run may take (a measured run at four deflections is up to
+#: ~300 s of rig time; a loaded host steps the lockstep rig at a few hundred steps per second).
+IDENT_TIMEOUT_S = 7200.0
 #: How far each input's amplitude may be raised (the piezo sensors' ADC range bounds V1a).
 MAX_AMPLITUDE_FACTOR = {"F": 4.0, "M": 4.0, "V1a": 1.0}
 #: The thesis' figures drawn from the open-loop bags: file, input, output, caption.
@@ -319,7 +322,7 @@ def identify(
     started = time.monotonic()
     try:
         while ident.state not in ("done", "failed"):
-            if time.monotonic() - started > 900:
+            if time.monotonic() - started > IDENT_TIMEOUT_S:
                 raise TimeoutError(f"identification {name} did not finish")
             time.sleep(0.05)
         if ident.state == "failed":
@@ -397,9 +400,9 @@ def run_experiment(
             )
             open_loop[name] = frf_at_each_deflection(record, fs)
         open_f, open_v = open_loop["F"], open_loop["V1a"]
-        # closed loop: the amplitude as tuned for, a shorter transient budget (a loop that trips
-        # the plant gives no coherence however long it is excited)
-        closed_mode = {**measured_mode, "max_transient_s": 8.0} if measured_mode else None
+        # closed loop: fixed periods, one dropped (the damped loops settle within a period and
+        # reached coherence 0.99 so; a loop that trips the plant gives none however long it runs)
+        closed_mode = None
         props = {}
         for deg in DEFLECTIONS_DEG:
             f = open_f[deg].freq_hz
