@@ -27,7 +27,6 @@ import json
 import math
 import shutil
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -36,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from flexhinge_bringup.rig_session import RigSession
 from flexhinge_runtime.arguments import OneLineParser, number, print_error, spec_type
 
 DEFLECTIONS_DEG = (0.0, 2.8, 5.7, 8.5)
@@ -164,121 +164,6 @@ def frf_at_each_deflection(record: IdentRecord, sample_rate_hz: float) -> dict[f
     return estimates
 
 
-class RigSession:
-    """The composed rig graph in this process, spun in a background thread."""
-
-    def __init__(self, ros_args: Sequence[str]) -> None:
-        import rclpy
-        from rclpy.context import Context
-
-        from flexhinge_bringup.bringup import NODES, default_params_file, make_nodes
-        from flexhinge_runtime.node_runtime import make_executor
-
-        self.context = Context()
-        args = [
-            "flexhinge-experiment",
-            "--ros-args",
-            "--params-file",
-            str(default_params_file()),
-            *ros_args,
-        ]
-        rclpy.init(args=args, context=self.context)
-        self.nodes = {n.get_name(): n for n in make_nodes(self.context, list(NODES))}
-        self.executor = make_executor("events", self.context)
-        for node in self.nodes.values():
-            self.executor.add_node(node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        from rclpy._rclpy_pybind11 import InvalidHandle
-
-        while self.context.ok() and not self._stop.is_set():
-            try:
-                self.executor.spin_once(timeout_sec=0.1)
-            except InvalidHandle:
-                pass  # an event queued for a node retired in the meantime
-
-    @property
-    def plant(self):
-        """The plant node."""
-        return self.nodes["plant"]
-
-    def add(self, node) -> None:
-        """Add a node to the running executor."""
-        self.nodes[node.get_name()] = node
-        self.executor.add_node(node)
-
-    def retire(self, node) -> None:
-        """Take a finished node out of the graph (its parameter services must not linger:
-        the next identification snapshots every node it can see)."""
-        self.call_in_loop(lambda: self.executor.remove_node(node))
-        self.nodes.pop(node.get_name(), None)
-        time.sleep(0.3)  # let the executor drain the events already queued for it
-        self.call_in_loop(node.destroy_node)
-
-    def call_in_loop(self, fn: Callable[[], Any], timeout_s: float = 30.0) -> Any:
-        """Run ``fn`` in the executor thread (between two callbacks) and return its result."""
-        from rclpy.clock import Clock, ClockType
-
-        done = threading.Event()
-        box: dict[str, Any] = {}
-        node = self.plant
-
-        def once() -> None:
-            timer.cancel()
-            try:
-                box["value"] = fn()
-            except Exception as err:  # handed back to the caller
-                box["error"] = err
-            done.set()
-
-        timer = node.create_timer(0.0, once, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        if not done.wait(timeout_s):
-            raise TimeoutError("the rig graph did not run a request in time")
-        node.destroy_timer(timer)
-        if "error" in box:
-            raise box["error"]
-        return box.get("value")
-
-    def set(self, node: str, **values: Any) -> None:
-        """Set parameters of a node atomically between two samples; raise if rejected."""
-        from rclpy.parameter import Parameter
-
-        params = [Parameter(k, value=v) for k, v in values.items()]
-        result = self.call_in_loop(lambda: self.nodes[node].set_parameters_atomically(params))
-        if not result.successful:
-            raise ValueError(f"{node}: {result.reason}")
-
-    def reset_fault(self) -> str:
-        """Clear a plant fault (waits for the hinge to be back inside the trip limits)."""
-        from std_srvs.srv import Trigger
-
-        deadline = time.monotonic() + 60
-        while True:
-            response = self.call_in_loop(
-                lambda: self.plant._reset_fault(Trigger.Request(), Trigger.Response())
-            )
-            if response.success or time.monotonic() > deadline:
-                return response.message
-            time.sleep(0.2)
-
-    def close(self) -> None:
-        """Stop the graph."""
-        import rclpy
-
-        self._stop.set()
-        self._thread.join(timeout=10)
-        for node in list(self.nodes.values()):
-            if hasattr(node, "close"):
-                node.close()
-        self.executor.shutdown(timeout_sec=5)
-        rclpy.try_shutdown(context=self.context)
-        for node in self.nodes.values():
-            node.destroy_node()
-
-
 def identify(
     session: RigSession,
     name: str,
@@ -366,8 +251,10 @@ def run_experiment(
             f"shaker_holder:calibration:={RIG_CALIBRATION}",
             "-p",
             "plant:max_steps:=0",
-        ]
+        ],
+        program="flexhinge-experiment",
     )
+    session.spin_in_background()
     fs = session.plant.settings.rig.sample_rate_hz
     try:
         log("1. identification, partially open loop (holders on, dampers off)")

@@ -1,28 +1,26 @@
 """Test harness: the real rig graph over rclpy, composed in this process, stepped in lockstep.
 
-`ComposedRig` builds the same nodes the bring-up builds (plant, holders, dampers) in one context
-under one EventsExecutor, plus a recorder node that decodes every loop message, and an optional
-exciter node that answers every sample with an `Excitation` (a lockstep participant, so the run
-stays deterministic).  `run_to(step)` lets the plant advance to a step and returns when the
-recorder has seen that sample; between runs the executor is idle, so parameter changes made with
-`set` land exactly between two samples.
+`ComposedRig` is the experiment's `flexhinge_bringup.rig_session.RigSession` (the bring-up's
+nodes in one context under one EventsExecutor) plus a recorder node that decodes every loop
+message, and an optional exciter node that answers every sample with an `Excitation` (a lockstep
+participant, so the run stays deterministic).  `run_to(step)` lets the plant advance to a step
+and returns when the recorder has seen that sample; between runs the executor is idle, so
+parameter changes made with `set` land exactly between two samples.
 """
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable, Sequence
 
 import numpy as np
-import rclpy
 from flexhinge_msgs.msg import Excitation, SensorSample
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 
-from flexhinge_bringup.bringup import NODES, default_params_file, make_nodes
-from flexhinge_runtime.node_runtime import make_executor, spin_until_shutdown
+from flexhinge_bringup.bringup import NODES
+from flexhinge_bringup.rig_session import RigSession
 from msg_schemas import topics
 from msg_schemas.codec import LoopCodec
 
@@ -122,8 +120,8 @@ class Exciter(Node):
         )
 
 
-class ComposedRig:
-    """The rig graph in this process.
+class ComposedRig(RigSession):
+    """The rig graph in this process (`RigSession`) with the tests' recorder, held at step 1.
 
     Parameters
     ----------
@@ -142,8 +140,6 @@ class ComposedRig:
         nodes: Sequence[str] = tuple(NODES),
         excitation: Callable[[int], Sequence[float]] | None = None,
     ) -> None:
-        self.context = Context()
-        args = ["rig_test", "--ros-args", "--params-file", str(default_params_file())]
         required = [
             c
             for c, n in (
@@ -156,39 +152,29 @@ class ComposedRig:
         ]
         if excitation is not None:
             required.append("excitation")
-        args += ["-p", f"plant:required_commands:={','.join(required) or 'excitation'}"]
+        args = ["-p", f"plant:required_commands:={','.join(required) or 'excitation'}"]
         args += ["-p", "plant:max_steps:=1"]
         for item in overrides:
             args += ["-p", item]
-        rclpy.init(args=args, context=self.context)
         mode = "realtime" if any("time_mode:=realtime" in o for o in overrides) else "lockstep"
-        self.recorder = Recorder(self.context, mode)
-        extra: list[Node] = [self.recorder]
-        if excitation is not None:
-            extra.append(Exciter(self.context, excitation))
-        self.nodes = {n.get_name(): n for n in extra + make_nodes(self.context, list(nodes))}
-        self.plant = self.nodes.get("plant")
-        self.executor = make_executor("events", self.context)
-        for node in self.nodes.values():
-            self.executor.add_node(node)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+
+        def test_nodes(context: Context) -> list[Node]:
+            self.recorder = Recorder(context, mode)
+            made: list[Node] = [self.recorder]
+            if excitation is not None:
+                made.append(Exciter(context, excitation))
+            return made
+
+        super().__init__(args, nodes=nodes, extra=test_nodes, program="rig_test")
         self.sample_rate_hz = self.plant.settings.rig.sample_rate_hz if self.plant else 2000.0
 
     def __enter__(self) -> ComposedRig:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def node(self, name: str) -> Node:
-        """A node of the graph by name."""
-        return self.nodes[name]
-
     def set(self, node: str, **values) -> None:
         """Set parameters of a node atomically (between two samples); raise if rejected."""
         params = [Parameter(k, value=v) for k, v in values.items()]
-        result = self.nodes[node].set_parameters_atomically(params)
+        result = self.call_in_loop(lambda: self.nodes[node].set_parameters_atomically(params))
         if not result.successful:
             raise ValueError(result.reason)
 
@@ -204,31 +190,3 @@ class ComposedRig:
     def run_for(self, seconds: float) -> None:
         """Advance by ``seconds`` of rig time."""
         self.run_to(self.plant.step + round(seconds * self.sample_rate_hz))
-
-    def spin_in_background(self) -> threading.Thread:
-        """Spin the executor in a thread (for tests that talk to the graph over services)."""
-        self._thread = threading.Thread(
-            target=spin_until_shutdown,
-            args=(self.executor, self.context, self._stop),
-            daemon=True,
-        )
-        self._thread.start()
-        return self._thread
-
-    def stop_background(self) -> None:
-        """Stop a background spin (between two callbacks) and wait for it."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=10)
-            self._thread = None
-
-    def close(self) -> None:
-        """Tear the graph down (the executor stops before the context goes)."""
-        self.stop_background()
-        for node in self.nodes.values():
-            if hasattr(node, "close"):
-                node.close()  # e.g. the real-time plant thread, before its publishers go
-        self.executor.shutdown(timeout_sec=5.0)
-        rclpy.try_shutdown(context=self.context)
-        for node in self.nodes.values():
-            node.destroy_node()
