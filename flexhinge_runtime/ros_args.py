@@ -27,24 +27,23 @@ class RosArgsError(ValueError):
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
     """Split ``argv`` into the command's own arguments and the ROS arguments.
 
-    The command's own arguments are everything outside the ``--ros-args ... [--]`` sections; the
-    ROS arguments are the contents of those sections, in order (so that they can be handed on to
-    a node as ``["--ros-args", *ros]``).
-
-    Not `rclpy.utilities.remove_ros_args`: besides the sections, it also strips every
-    ``from:=to`` token outside them (rcl's deprecated remapping form), which are the values of
-    ``flexhinge-bag replay --remap /a:=/b`` and ``flexhinge-param set /node name:=value``.
+    The ROS arguments are the contents of every ``--ros-args ... [--]`` section, in order (to be
+    handed on to a node as ``["--ros-args", *ros]``); the command's own arguments are the rest.
+    `rclpy.utilities.remove_ros_args` is not used for the own part: rcl also strips every token
+    of the deprecated remap form ``from:=to`` outside ``--ros-args`` (with a warning), and that is
+    how this project's commands take ``--remap /a:=/b`` and ``name:=value``.
     """
     own: list[str] = []
+    ros: list[str] = []
     inside = False
     for arg in argv:
         if arg == "--ros-args":
             inside = True
         elif arg == "--" and inside:
             inside = False
-        elif not inside:
-            own.append(arg)
-    return own, [arg for section in _ros_sections(argv) for arg in section]
+        else:
+            (ros if inside else own).append(arg)
+    return own, ros
 
 
 def _ros_sections(argv: Sequence[str]) -> Iterator[list[str]]:

@@ -13,8 +13,8 @@ from flexhinge_tuning import report
 from flexhinge_tuning.frf import FrfEstimate
 from flexhinge_tuning.frf_figures import coherence_summary, frf_curves, plot_frf_curves
 from flexhinge_tuning.report import MeasuredDeflection
-from flexhinge_tuning.simulate import model_frd
 from flexhinge_tuning.tuning import ModelSource
+from flexhinge_tuning.verification.simulate import model_frd
 
 F_HZ = np.arange(10.0, 200.5, 1.0)
 
