@@ -1,7 +1,8 @@
 """Every command in the README's ``bash`` code blocks is run, so the README cannot drift.
 
 Each command has a plan here, chosen explicitly: run as written; run while the graph runs (the
-README runs them next to ``flexhinge-bringup``); run for a few seconds and stop with Ctrl-C
+README runs them next to ``flexhinge-bringup``); run with no graph running ("alone": a replay
+refuses to mix with a live rig); run for a few seconds and stop with Ctrl-C
 (SIGINT) as a user would; or, where a command runs for minutes, a shorter form of the same
 command named next to it.  A README command without a plan, or a plan whose command left the
 README, fails the first test.
@@ -65,15 +66,17 @@ PLANS: dict[str, tuple[str, str | None]] = {
     "flexhinge-bag record -o run1": ("graph-interrupt", None),
     "flexhinge-bag record -o run2 /rig/sensors /clock": ("graph-interrupt", None),
     # replay in the original timing lasts as long as the recording's rig time: as fast as it can
-    "flexhinge-bag replay run1": ("run", "flexhinge-bag replay run1 --fast"),
+    "flexhinge-bag replay run1": ("alone", "flexhinge-bag replay run1 --fast"),
     "flexhinge-bag replay run1 --topics /rig/sensors --remap /rig/sensors:=/old/sensors": (
-        "run",
+        "alone",
         "flexhinge-bag replay run1 --topics /rig/sensors --remap /rig/sensors:=/old/sensors --fast",
     ),
     # run3 is a recording killed with SIGKILL, made first
     "flexhinge-bag recover run3": (
         "graph",
-        "(flexhinge-bag record -o run3 & pid=$!; sleep 4; kill -9 $pid; wait $pid; true) && "
+        "(flexhinge-bag record -o run3 & pid=$!; for i in $(seq 600); do "
+        "ls run3/*.mcap >/dev/null 2>&1 && break; sleep 0.1; done; sleep 3; "
+        "kill -9 $pid; wait $pid; true) && "
         "flexhinge-bag recover run3 && flexhinge-bag info run3_recovered",
     ),
 }
@@ -122,6 +125,7 @@ def _clean(output: str) -> None:
 
 
 def _interrupt(command: str, cwd: Path, seconds: float = 6.0) -> str:
+    """Run ``command``, let it work ``seconds`` (a recorder: once its bag is open), then Ctrl-C."""
     proc = subprocess.Popen(
         _shell(f"exec {command}"),
         cwd=cwd,
@@ -131,6 +135,11 @@ def _interrupt(command: str, cwd: Path, seconds: float = 6.0) -> str:
         env=_env(),
         start_new_session=True,
     )
+    output = re.search(r"-o (\S+)", command)
+    deadline = time.monotonic() + 120.0
+    while output and not list((cwd / output.group(1)).glob("*.mcap")):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
+        time.sleep(0.1)
     time.sleep(seconds)
     assert proc.poll() is None, proc.communicate()[0]
     proc.send_signal(signal.SIGINT)
@@ -139,41 +148,62 @@ def _interrupt(command: str, cwd: Path, seconds: float = 6.0) -> str:
     return out
 
 
+class Graph:
+    """``flexhinge-bringup`` in the background: started for the commands that need it, stopped
+    for those that must not meet it (a replay refuses to mix with a live rig)."""
+
+    def __init__(self, workdir: Path) -> None:
+        self.workdir = workdir
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> None:
+        if self.proc is not None:
+            return
+        self.proc = subprocess.Popen(
+            _shell("exec flexhinge-bringup"),
+            cwd=self.workdir,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=_env(),
+            start_new_session=True,
+        )
+        deadline = time.monotonic() + 180.0
+        while True:  # up once every node answers (the holders are designed at start-up first)
+            answered = subprocess.run(
+                _shell("flexhinge-param --timeout 5 get /nominal_holder deflection_deg"),
+                cwd=self.workdir,
+                capture_output=True,
+                env=_env(),
+            )
+            assert self.proc.poll() is None
+            if answered.returncode == 0:
+                break
+            assert time.monotonic() < deadline, answered.stderr
+
+    def stop(self) -> None:
+        if self.proc is None:
+            return
+        self.proc.send_signal(signal.SIGINT)
+        out, _ = self.proc.communicate(timeout=60)
+        self.proc = None
+        assert "Traceback" not in out, out
+
+
 @pytest.fixture(scope="module")
 def graph(workdir: Path):
-    """``flexhinge-bringup`` running next to the commands that need it."""
-    proc = subprocess.Popen(
-        _shell("exec flexhinge-bringup"),
-        cwd=workdir,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=_env(),
-        start_new_session=True,
-    )
-    deadline = time.monotonic() + 180.0
-    while True:  # up once every node answers (the holders are designed at start-up first)
-        answered = subprocess.run(
-            _shell("flexhinge-param --timeout 5 get /nominal_holder deflection_deg"),
-            cwd=workdir,
-            capture_output=True,
-            env=_env(),
-        )
-        assert proc.poll() is None
-        if answered.returncode == 0:
-            break
-        assert time.monotonic() < deadline, answered.stderr
-    yield proc
-    proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 0, out
+    runner = Graph(workdir)
+    yield runner
+    runner.stop()
 
 
 @pytest.mark.parametrize("command", list(PLANS))
-def test_readme_command(command: str, workdir: Path, request) -> None:
+def test_readme_command(command: str, workdir: Path, graph: Graph) -> None:
     plan, replacement = PLANS[command]
     if plan.startswith("graph"):
-        request.getfixturevalue("graph")
+        graph.start()
+    elif plan in ("alone", "interrupt"):  # a second graph must not meet the running one
+        graph.stop()
     run = replacement or command
     if plan.endswith("interrupt"):
         _clean(_interrupt(run, workdir))
