@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import statistics
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -306,7 +306,8 @@ def fit_calibration(
 def _document(name, prior_model, measurements, fits, tables, fixed, delays, band, notes):
     prior_cal = prior_model.calibration
     actuators: dict[str, Any] = {}
-    for k, ch in enumerate(prior_cal.actuators):
+    prior_name = prior_cal.meta.name
+    for ch in prior_cal.actuators:
         if ch.input in delays:
             actuators[ch.input] = {
                 "delay_s": delays[ch.input],
@@ -320,7 +321,7 @@ def _document(name, prior_model, measurements, fits, tables, fixed, delays, band
                 "lowpass_damping": ch.lowpass_damping,
                 "delay_s": ch.delay_s,
                 "pade_order": ch.pade_order,
-                "note": f"{ch.input}: not excited in the bags, from the prior '{prior_cal.meta.name}'",
+                "note": f"{ch.input}: not excited in the bags, from the prior '{prior_name}'",
             }
             notes.append(f"actuator {ch.input}: not excited, taken from the prior")
     degs = sorted(fits)
@@ -344,17 +345,20 @@ def _document(name, prior_model, measurements, fits, tables, fixed, delays, band
                 "damping": fm.damping,
                 "b": dict(fm.b),
                 "c": dict(fm.c),
-                "note": f"{fm.name}: outside the identified band, from the prior '{prior_cal.meta.name}'"
-                if d == degs[0]
-                else "",
+                "note": (
+                    f"{fm.name}: outside the identified band, from the prior '{prior_name}'"
+                    if d == degs[0]
+                    else ""
+                ),
             }
             for fm in fixed[d]
         ] + [dict(t, note="") for t in tables[d]]
-        modes.sort(key=lambda m: m["frequency_hz"] if d == degs[0] else 0.0)
+        modes.sort(key=lambda m: m["frequency_hz"])
+        excited = sorted({ch.input for ch in measurements.channels[d]})
         deflections.append(
             {
                 "deflection_deg": d,
-                "note": f"fitted: {len(tables[d])} modes from {', '.join(sorted({ch.input for ch in measurements.channels[d]}))}",
+                "note": f"fitted: {len(tables[d])} modes from {', '.join(excited)}",
                 "feedthrough": ft,
                 "mode": modes,
             }
@@ -378,7 +382,7 @@ def _document(name, prior_model, measurements, fits, tables, fixed, delays, band
             ),
             "source": (
                 "flexhinge-fit: vector fitting and variable projection on the coherence-weighted "
-                f"H1 estimates; out-of-band modes and unexcited inputs from '{prior_cal.meta.name}'."
+                f"H1 estimates; out-of-band modes and unexcited inputs from '{prior_name}'."
             ),
             "modal_damping": prior_cal.meta.modal_damping,
             "symmetric": bool(prior_cal.meta.symmetric and min(degs) >= 0),

@@ -83,7 +83,7 @@ def plant_figures(model: Any, deflection_deg: float) -> PlantFigures:
 def absolute_law(
     model: Any, deflection_deg: float, law: str, normalised: tuple[float, float, float]
 ) -> tuple[float, float, float]:
-    """``(K, zeta_c, omega_c_hz)`` of a normalised point with the model's ``gm`` and ``omega_par``."""
+    """``(K, zeta_c, omega_c_hz)`` of a normalised point, with the model's gm and omega_par."""
     from flexhinge_tuning import ModelSource
 
     props = ModelSource(model).properties(deflection_deg, law)

@@ -1,6 +1,6 @@
 """The package dependencies run one way: interface and runtime <- plant <- control <- ident,
-tuning <- bringup <- fit (``docs/architecture.md``). Every import of every module is checked, including
-the ones inside functions."""
+tuning <- bringup <- fit (``docs/architecture.md``). Every import of every module is checked,
+including the ones inside functions."""
 
 from __future__ import annotations
 
