@@ -235,9 +235,10 @@ def holdout_check(
             "peak_f_z1_db": peak_in_band(f_dense, h_model, DEFAULT_PEAK_BAND_HZ)[1],
             "gm_ppf": 1.0 / float(fitted.dc_gain(predicted_deg)[3, 2]),
         }
-        grid = _common_grid(chans)
+        every = measurements.every_channel.get(deg, chans)
+        grid = _common_grid(every)
         if grid.size >= 8:
-            data_src = FrdSource({deg: _frd(chans, grid)}, name="measured")
+            data_src = FrdSource({deg: _frd(every, grid)}, name="measured")
             model_src = FrdSource(
                 {deg: _model_frd(fitted, predicted_deg, grid, fs)},
                 name="fitted",

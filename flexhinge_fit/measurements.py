@@ -16,7 +16,7 @@ and the band.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -61,12 +61,16 @@ class Measurements:
         ``(deflection, input) ->`` the bag it came from.
     skipped : list of str
         Channels left out for low coherence, one line each.
+    every_channel : dict
+        Deflection -> every measured channel, the low-coherence ones included (a loop closed
+        numerically on the data needs all of them, e.g. ``V1a -> z1``).
     """
 
     sample_rate_hz: float
     channels: dict[float, list[ChannelData]]
     sources: dict[tuple[float, str], str]
     skipped: list[str]
+    every_channel: dict[float, list[ChannelData]] = field(default_factory=dict)
 
     @property
     def deflections_deg(self) -> tuple[float, ...]:
@@ -80,7 +84,9 @@ class Measurements:
             for d, v in self.channels.items()
             if any(abs(d - k) < 1e-9 for k in deflections_deg)
         }
-        return Measurements(self.sample_rate_hz, keep, self.sources, self.skipped)
+        return Measurements(
+            self.sample_rate_hz, keep, self.sources, self.skipped, self.every_channel
+        )
 
 
 def _band(definition: dict) -> tuple[float, float]:
@@ -127,6 +133,7 @@ def load_measurements(
     channels: dict[float, list[ChannelData]] = {}
     sources: dict[tuple[float, str], str] = {}
     skipped: list[str] = []
+    every: dict[float, list[ChannelData]] = {}
     rates: set[float] = set()
     for bag in bags:
         try:
@@ -159,6 +166,12 @@ def load_measurements(
                 inside = (est.freq_hz >= band[0]) & (est.freq_hz <= band[1])
                 ok = np.isfinite(h) & np.isfinite(g2) & inside
                 median = float(np.median(g2[ok])) if ok.any() else 0.0
+                if ok.any():
+                    every.setdefault(deg, []).append(
+                        ChannelData(
+                            input_name, output, est.freq_hz[ok], h[ok], g2[ok], est.n_averages
+                        )
+                    )
                 required = (input_name, output) in REQUIRED_CHANNELS
                 where = f"{input_name} -> {output} at {deg:g} deg, {band[0]:g}-{band[1]:g} Hz"
                 if required and median < min_coherence:
@@ -186,4 +199,4 @@ def load_measurements(
                     + ", ".join(f"{i} -> {o}" for i, o in REQUIRED_CHANNELS)
                     + " at every deflection"
                 )
-    return Measurements(rates.pop(), channels, sources, skipped)
+    return Measurements(rates.pop(), channels, sources, skipped, every)
