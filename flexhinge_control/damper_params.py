@@ -11,7 +11,8 @@ Ranges, and why:
 
 ``law``
     ``'off'`` (default: a node never starts damping by itself), ``'ppf'``,
-    ``'rfc'``.
+    ``'rfc'``, ``'rfc_lp'`` (RFC with a second-order Butterworth roll-off,
+    :mod:`flexhinge_control.resonant`).
 ``parameterisation``
     ``'normalised'`` (thesis eqs. 7-9, needs ``gm`` and ``omega_par_hz``)
     or ``'absolute'`` (``gain``, ``zeta_c``, ``omega_c_hz``).  The
@@ -43,12 +44,32 @@ Ranges, and why:
 ``omega_c_hz``
     Absolute controller frequency, Hz, > 0 and below Nyquist (the Tustin
     pre-warp ``tan(wc T / 2)`` is infinite at Nyquist).
+``lp_ratio``
+    Roll-off corner of ``rfc_lp``, normalised like ``freq_ratio``:
+    ``omega_lp / omega_par`` in [1, 40] (default
+    :data:`~flexhinge_control.resonant.DEFAULT_LP_RATIO`, two octaves above
+    the mode); ``lp_ratio * omega_par_hz`` must be below Nyquist.
+``omega_lp_hz``
+    Absolute roll-off corner of ``rfc_lp``, Hz, > 0 and below Nyquist
+    (default 200 Hz).
 ``output_min_v``, ``output_max_v``
     Piezo amplifier range, V, in [-10000, 10000], min < max; default
     -500..+1500 V.
 ``transition_s``
     Crossfade time of a bumpless change, s, in [0, 1]; default 0.02 s (40
     samples at 2 kHz).  0 switches hard.
+``schedule``
+    Path of a deflection schedule (a table of ``omega_par(theta)`` and
+    ``gm(theta)``, see :mod:`flexhinge_control.schedule`); ``""`` (default)
+    = not scheduled.  With a schedule, ``omega_par_hz`` and ``gm`` follow the
+    measured stage angle (normalised parameterisation only).
+``schedule_rate_per_s``
+    Largest relative rate of change of the scheduled ``omega_par_hz`` and
+    ``gm``, 1/s, in (0, 100]; default 2 (the full stroke, 56 -> 30 Hz, in
+    0.3 s: faster than the nominal stage moves).
+``schedule_period_s``
+    Time between two scheduled updates, s, in [0.0005, 1]; default 0.02 s
+    (one crossfade: at most two laws run at once).
 """
 
 from __future__ import annotations
@@ -57,7 +78,13 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from flexhinge_control.resonant import LAWS, to_normalised
+from flexhinge_control.resonant import (
+    DEFAULT_LP_RATIO,
+    LAWS,
+    ROLLED_OFF_LAWS,
+    to_absolute,
+    to_normalised,
+)
 from flexhinge_runtime.params import (
     ParameterError,
     ParamSpec,
@@ -158,6 +185,24 @@ _SPECS: tuple[ParamSpec, ...] = (
         low_open=True,
     ),
     ParamSpec(
+        "lp_ratio",
+        float,
+        DEFAULT_LP_RATIO,
+        "",
+        "roll-off corner of rfc_lp, normalised: omega_lp/omega_par",
+        low=1.0,
+        high=40.0,
+    ),
+    ParamSpec(
+        "omega_lp_hz",
+        float,
+        200.0,
+        "Hz",
+        "absolute roll-off corner of rfc_lp (below Nyquist)",
+        low=0.0,
+        low_open=True,
+    ),
+    ParamSpec(
         "output_min_v",
         float,
         -500.0,
@@ -182,6 +227,32 @@ _SPECS: tuple[ParamSpec, ...] = (
         "s",
         "crossfade time of a bumpless law or parameter change; 0 = hard switch",
         low=0.0,
+        high=1.0,
+    ),
+    ParamSpec(
+        "schedule",
+        str,
+        "",
+        "",
+        "deflection schedule file (omega_par_hz and gm follow the measured angle); '' = none",
+    ),
+    ParamSpec(
+        "schedule_rate_per_s",
+        float,
+        2.0,
+        "1/s",
+        "largest relative rate of change of the scheduled omega_par_hz and gm",
+        low=0.0,
+        high=100.0,
+        low_open=True,
+    ),
+    ParamSpec(
+        "schedule_period_s",
+        float,
+        0.02,
+        "s",
+        "time between two scheduled parameter updates",
+        low=0.0005,
         high=1.0,
     ),
 )
@@ -210,24 +281,57 @@ class DamperSettings:
     omega_par_hz: float
     gain: float
     omega_c_hz: float
+    lp_ratio: float
+    omega_lp_hz: float
     output_min_v: float
     output_max_v: float
     transition_s: float
+    schedule: str
+    schedule_rate_per_s: float
+    schedule_period_s: float
     sample_rate_hz: float
+
+    def effective_parameters(self) -> tuple[float, float, float]:
+        """Absolute ``(K, zeta_c, omega_c_hz)`` the damper runs with (V/V, -, Hz).
+
+        The normalised form is converted by
+        :func:`flexhinge_control.resonant.to_absolute` (thesis eqs. 7-9).
+        """
+        if self.parameterisation == "normalised":
+            return to_absolute(
+                self.gain_ratio,
+                self.zeta_c,
+                self.freq_ratio,
+                gm=self.gm,
+                omega_par_hz=self.omega_par_hz,
+            )
+        return self.gain, self.zeta_c, self.omega_c_hz
+
+    @property
+    def effective_omega_lp_hz(self) -> float | None:
+        """Roll-off corner the damper runs with (Hz); ``None`` for a law without roll-off."""
+        if self.law not in ROLLED_OFF_LAWS:
+            return None
+        if self.parameterisation == "normalised":
+            return to_absolute(
+                self.gain_ratio,
+                self.zeta_c,
+                self.freq_ratio,
+                gm=self.gm,
+                omega_par_hz=self.omega_par_hz,
+                lp_ratio=self.lp_ratio,
+            )[3]
+        return self.omega_lp_hz
 
     @property
     def effective_gain(self) -> float:
         """Absolute gain ``K`` the damper runs with (V/V)."""
-        if self.parameterisation == "normalised":
-            return self.gain_ratio * self.gm
-        return self.gain
+        return self.effective_parameters()[0]
 
     @property
     def effective_omega_c_hz(self) -> float:
         """Absolute controller frequency the damper runs with (Hz)."""
-        if self.parameterisation == "normalised":
-            return self.freq_ratio * self.omega_par_hz
-        return self.omega_c_hz
+        return self.effective_parameters()[2]
 
     def as_params(self) -> dict[str, Any]:
         """Return the declared parameters as a plain dict (no ``sample_rate_hz``)."""
@@ -256,14 +360,32 @@ def _cross_check(values: dict[str, Any], sample_rate_hz: float) -> None:
                     f"{name} must be set (> 0) to run law {law!r} with normalised parameters, "
                     f"got {values[name]:g}",
                 )
-        fc = values["freq_ratio"] * values["omega_par_hz"]
+        _, _, fc = to_absolute(
+            1.0,
+            values["zeta_c"],
+            values["freq_ratio"],
+            gm=values["gm"],
+            omega_par_hz=values["omega_par_hz"],
+        )
         if fc >= nyquist:
             raise ParameterError(
                 "freq_ratio",
                 f"freq_ratio * omega_par_hz must be below the Nyquist frequency {nyquist:g} Hz, "
                 f"got {values['freq_ratio']:g} * {values['omega_par_hz']:g} = {fc:g} Hz",
             )
+        if law in ROLLED_OFF_LAWS and values["lp_ratio"] * values["omega_par_hz"] >= nyquist:
+            raise ParameterError(
+                "lp_ratio",
+                f"lp_ratio * omega_par_hz must be below the Nyquist frequency {nyquist:g} Hz, "
+                f"got {values['lp_ratio']:g} * {values['omega_par_hz']:g} Hz",
+            )
     else:
+        if law in ROLLED_OFF_LAWS and values["omega_lp_hz"] >= nyquist:
+            raise ParameterError(
+                "omega_lp_hz",
+                f"omega_lp_hz must be in (0, {nyquist:g}) (below Nyquist at {sample_rate_hz:g} "
+                f"Hz sampling), got {values['omega_lp_hz']:g}",
+            )
         if values["omega_c_hz"] >= nyquist:
             raise ParameterError(
                 "omega_c_hz",
@@ -386,6 +508,8 @@ def convert(settings: DamperSettings, parameterisation: str) -> DamperSettings:
             "gain": settings.effective_gain,
             "omega_c_hz": settings.effective_omega_c_hz,
         }
+        if settings.effective_omega_lp_hz is not None:
+            changes["omega_lp_hz"] = settings.effective_omega_lp_hz
     elif parameterisation == "normalised":
         for name in ("gm", "omega_par_hz"):
             if getattr(settings, name) <= 0.0:
@@ -393,18 +517,21 @@ def convert(settings: DamperSettings, parameterisation: str) -> DamperSettings:
                     name,
                     f"{name} must be set (> 0) to convert to normalised parameters",
                 )
-        kbar, _, wbar = to_normalised(
+        kbar, _, wbar, lbar = to_normalised(
             settings.gain,
             settings.zeta_c,
             settings.omega_c_hz,
             gm=settings.gm,
             omega_par_hz=settings.omega_par_hz,
+            omega_lp_hz=settings.omega_lp_hz,
         )
         changes = {
             "parameterisation": "normalised",
             "gain_ratio": kbar,
             "freq_ratio": wbar,
         }
+        if settings.law in ROLLED_OFF_LAWS:
+            changes["lp_ratio"] = lbar
     else:
         raise ParameterError(
             "parameterisation",

@@ -19,14 +19,19 @@ One run:
    plant ran free (faster than a recorder in another process takes it) is neither recorded nor
    counted as drops;
 4. per deflection (`flexhinge_ident.ident_sequence`): set the holder's ``deflection_deg`` before
-   answering sample ``k``, wait until settled, play the periodic chirp, publish its definition on
-   ``/ident/excitation_definition``;
+   answering sample ``k``, wait until settled, play the periodic chirp (fixed periods, or measured:
+   until the coherence target is met) and publish its definition on
+   ``/ident/excitation_definition`` (measured: once judged, with what it claimed and achieved);
 5. record a short tail, finish the bag, restore ``required_commands``, the dampers and the setpoint,
-   and shut down (exit code 0, or 1 with the reason if the run failed).
+   and shut down (exit code 0, or 1 with the reason if the run failed).  A sample flagged
+   ``STATUS_FAULT`` (the plant tripped, e.g. an unstable closed loop) ends the run there: no chirp
+   is played into a tripped rig, and the bag's custom data ``plant_fault`` says why (the cause
+   from the plant's diagnostics).
 
 A progress line on stderr shows the phase, the deflection, the chirp period and the bag.  SIGINT /
-SIGTERM finish the bag at once (the graph is then not restored: the plant declares the excitation
-channel lost after its ``command_timeout_s`` and goes on).
+SIGTERM finish the bag at once and restore the graph as in step 5 (`IdentNode.stop_requested`);
+a second signal, or a SIGKILL, leaves it unrestored: the plant then drops the excitation from its
+lockstep after its ``command_timeout_s`` and goes on.
 
 Start with ``flexhinge-ident`` (or ``ros2 run flexhinge_ident ident``).
 """
@@ -40,12 +45,14 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from flexhinge_msgs.msg import Excitation, SensorSample
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.task import Future
 from std_msgs.msg import String
 
 from flexhinge_ident import ident_topics
@@ -126,6 +133,15 @@ class IdentNode(Node):
         self.create_subscription(
             SensorSample, topics.SENSORS.name, self._on_sample, topics.SENSORS.qos(mode), raw=True
         )
+        #: why the plant tripped during the run ("" while it has not)
+        self.trip = ""
+        self._plant_fault = ""  # the plant's last reported fault (its diagnostics)
+        self.create_subscription(
+            DiagnosticArray,
+            topics.DIAGNOSTICS.name,
+            self._on_diagnostics,
+            topics.DIAGNOSTICS.qos(),
+        )
         self.recorder = BagRecorder(self, s.record)
         self._param_clients: dict[str, AsyncParameterClient] = {}
         for name in (s.plant_node, s.holder_node, *s.damper_nodes):
@@ -140,6 +156,7 @@ class IdentNode(Node):
         self._run_step0 = 0
         self._sync_deadline = 0.0
         self._closed = False
+        self._restored = Future()  # done once the graph is restored
         self._progress_tty = sys.stderr.isatty()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.1, self._tick, clock=steady)
@@ -366,7 +383,12 @@ class IdentNode(Node):
                 "the plant runs in real time: the run is not deterministic (lockstep is)"
             )
         self.sequence = IdentSequence(
-            self.chirp, s.deflections_deg, s.settle_s, s.settle_tolerance_deg, s.settle_timeout_s
+            self.chirp,
+            s.deflections_deg,
+            s.settle_s,
+            s.settle_tolerance_deg,
+            s.settle_timeout_s,
+            quality=s.quality,
         )
         plan = self._plan()
         self.writer = BagWriter(
@@ -430,6 +452,7 @@ class IdentNode(Node):
             "settle_s": s.settle_s,
             "settle_tolerance_deg": s.settle_tolerance_deg,
             "settle_timeout_s": s.settle_timeout_s,
+            "quality_target": dataclasses.asdict(s.quality) if s.quality else None,
             "plant_node": s.plant_node,
             "holder_node": s.holder_node,
             "damper_nodes": list(s.damper_nodes),
@@ -453,8 +476,27 @@ class IdentNode(Node):
         self._last_answer = self._excitation_codec.encode(sec, nanosec, step, *values)
         self._publish_excitation(self._last_answer)
 
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        plant = self._client(self.settings.plant_node).remote_node_name.lstrip("/")
+        for status in msg.status:
+            if status.name.startswith(f"{plant}:"):
+                values = {kv.key: kv.value for kv in status.values}
+                self._plant_fault = values.get("fault", "")
+                if self.trip and self._plant_fault and self.trip.startswith("unknown"):
+                    self.trip = self._plant_fault
+
+    def _tripped(self, step: int) -> None:
+        """The plant is in fault: no chirp into a tripped rig; record why, end the run."""
+        self.trip = self._plant_fault or "unknown (the plant's diagnostics did not say yet)"
+        self.get_logger().warning(
+            f"the plant tripped at step {step}: {self.trip}; ending the run (the bag keeps why)"
+        )
+        self.state = "tail"
+        self._tail_left = max(1, round(_TAIL_S * self.chirp.sample_rate_hz))
+
     def _on_sample(self, data: bytes) -> None:
-        sec, nanosec, step, status, theta, *_ = self._sensor_codec.decode(data)
+        sec, nanosec, step, status, *outputs = self._sensor_codec.decode(data)
+        theta = outputs[0]
         if step == self._last_step:
             self._publish_excitation(self._last_answer)  # re-sent sample: same answer
             return
@@ -463,6 +505,8 @@ class IdentNode(Node):
         if self.state == "sync" and status & SensorSample.STATUS_WAITS_FOR_EXCITATION:
             self._start_recording(from_step=step)  # the plant is paced by this node from here
             self._run()
+        if self.state == "run" and status & SensorSample.STATUS_FAULT:
+            self._tripped(step)
         if self.state != "run" or self.sequence is None:
             if self.state == "tail":
                 self._tail_left -= 1
@@ -472,9 +516,9 @@ class IdentNode(Node):
                     self._restore()
             self._answer(sec, nanosec, step, 0.0)
             return
-        decision = self.sequence.on_sample(step, theta)
-        if decision.started is not None:
-            self._publish_definition(decision.started)
+        decision = self.sequence.on_sample(step, theta, tuple(outputs))
+        if decision.defined is not None:
+            self._publish_definition(decision.defined)
         if decision.finished:
             self.state = "tail"
             self._tail_left = max(1, round(_TAIL_S * self.chirp.sample_rate_hz))
@@ -494,7 +538,13 @@ class IdentNode(Node):
 
     def _publish_definition(self, segment: Any) -> None:
         s = self.settings
-        definition = self.chirp.definition(
+        played = dataclasses.replace(
+            self.chirp,
+            amplitude=segment.amplitude,
+            n_periods=segment.n_periods,
+            drop_periods=segment.drop_periods,
+        )
+        definition = played.definition(
             start_step=segment.start_step,
             deflection_deg=segment.deflection_deg,
             segment=segment.index,
@@ -503,7 +553,9 @@ class IdentNode(Node):
             settle_error_deg=segment.settle_error_deg,
             move_step=segment.move_step,
             loop=s.loop,
-            **s.chirp_extra,
+            earlier=segment.earlier,
+            quality=segment.quality,
+            **_scaled_extra(s.chirp_extra, segment.amplitude / (self.chirp.amplitude or 1.0)),
         )
         self.definitions.append(definition)
         self._definition_publisher.publish(String(data=json.dumps(definition, sort_keys=True)))
@@ -522,6 +574,8 @@ class IdentNode(Node):
             )
         if self.failure:
             self.writer.set_custom_data("failure", self.failure)
+        if self.trip:
+            self.writer.set_custom_data("plant_fault", self.trip)
         line = self.recorder.status_line()
         self.recorder.stop()
         self._print(f"bag {self.writer.path}: {line}", final=True)
@@ -547,6 +601,8 @@ class IdentNode(Node):
         self._chain(steps, self._shutdown)
 
     def _shutdown(self) -> None:
+        if not self._restored.done():
+            self._restored.set_result(self.state == "restore")
         if self.state != "failed":
             self.state = "failed" if self.failure else "done"
         if self.state == "done":
@@ -579,12 +635,40 @@ class IdentNode(Node):
         elif self.state == "sync":
             self._print("sync: waiting until the plant waits for the excitation")
 
+    def stop_requested(self) -> Future | None:
+        """SIGINT / SIGTERM: finish the bag, then put the graph back as it was found.
+
+        Returns a future completed once ``required_commands``, the dampers and the setpoint are
+        restored (`flexhinge_runtime.node_runtime.wind_down` spins until then); ``None`` when
+        there is nothing to restore.  Meanwhile the node goes on answering the plant's samples
+        (with zero), so the lockstep does not wait for it.
+        """
+        if self.state == "restore":
+            return self._restored  # the run has ended and is restoring the graph already
+        interrupted = self.state in ("wait_graph", "snapshot", "configure", "sync", "run", "tail")
+        if not interrupted or not self.original:
+            return None
+        if not self.failure:
+            self.failure = f"interrupted in state {self.state}"
+            self.get_logger().warning(f"{self.failure}: finishing the bag, restoring the graph")
+        self._finish_recording()
+        self._restore()
+        return self._restored
+
     def close(self) -> None:
         """Finish the bag (on shutdown, Ctrl-C or SIGTERM included)."""
         if self._closed:
             return
         self._closed = True
-        interrupted = self.state in ("wait_graph", "snapshot", "configure", "run", "tail")
+        interrupted = self.state in (
+            "wait_graph",
+            "snapshot",
+            "configure",
+            "sync",
+            "run",
+            "tail",
+            "restore",
+        )
         if interrupted and not self.failure:
             self.failure = f"interrupted in state {self.state}"
         if self.writer is None:
@@ -592,22 +676,36 @@ class IdentNode(Node):
                 self._print("interrupted before the run started: no bag written", final=True)
             return
         self._finish_recording()
-        if interrupted and self.original:
+        if (
+            interrupted
+            and self.original
+            and not self._restored.done()
+            or (self._restored.done() and not self._restored.result())
+        ):
             plant = self.original.get(self._client(self.settings.plant_node).remote_node_name, {})
             self._print(
-                "interrupted: the graph was not restored; the plant declares the excitation lost "
-                "after its command_timeout_s and goes on. Restore with: flexhinge-param set "
+                "interrupted: the graph was not restored; the plant drops the excitation from "
+                "its lockstep after its command_timeout_s and goes on. Restore with: "
+                "flexhinge-param set "
                 f"{self.settings.plant_node} required_commands:="
                 f"{plant.get('required_commands', '')!r}",
                 final=True,
             )
 
 
+def _scaled_extra(extra: dict[str, Any], factor: float) -> dict[str, Any]:
+    """The chirp's extra keys at a raised amplitude (the coil current scales with the force)."""
+    out = dict(extra)
+    if "coil_current_a" in out and factor != 1.0:
+        out["coil_current_a"] = out["coil_current_a"] * factor
+    return out
+
+
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of the node (``flexhinge-ident`` builds its arguments).
 
-    Returns 0 after a completed run, 1 if the run failed or was interrupted, 2 for bad
-    parameters.
+    Returns 0 after a completed run, 1 if the run failed, was interrupted or ended early
+    because the plant tripped, 2 for bad parameters.
     """
     made: list[IdentNode] = []
 
@@ -619,6 +717,13 @@ def main(args: Sequence[str] | None = None) -> int:
     code = spin_nodes(make, args)
     if code == 0 and made and made[0].failure:
         print(f"flexhinge-ident: {made[0].failure}", file=sys.stderr)
+        return 1
+    if code == 0 and made and made[0].trip:
+        print(
+            f"flexhinge-ident: the plant tripped ({made[0].trip}): the run ended early; the bag "
+            "is complete and says why (custom data plant_fault)",
+            file=sys.stderr,
+        )
         return 1
     return code
 

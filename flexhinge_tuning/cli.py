@@ -5,16 +5,18 @@ Examples::
     flexhinge-tune                                  # 'model' calibration, both laws -> out/tuning
     flexhinge-tune --model rig --law ppf --grid 15 --out out/tuning_rig
     flexhinge-tune --frd measured_frf.npz --law ppf # tune on saved FRF data, no model
+    flexhinge-tune --per-leafspring                 # dampers A and B tuned independently
 
 The FRF file is what :func:`flexhinge_tuning.frf.save_frf_set` writes.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
+from typing import Any
 
+from flexhinge_runtime.arguments import OneLineParser, number
 from flexhinge_tuning.closed_loop import LOOPS
 from flexhinge_tuning.errors import TuningInputError
 from flexhinge_tuning.thesis import DEFLECTIONS_DEG
@@ -24,7 +26,7 @@ __all__ = ["main"]
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point; returns the exit status."""
-    ap = argparse.ArgumentParser(prog="flexhinge-tune", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="flexhinge-tune", description=__doc__.splitlines()[0])
     ap.add_argument(
         "--model",
         default="model",
@@ -35,28 +37,64 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=None,
         help="tune on saved FRF data (.npz from save_frf_set) instead of a model",
     )
+    ap.add_argument(
+        "--bags",
+        nargs="+",
+        default=None,
+        metavar="BAG",
+        help="tune on measured data: identification bags (one per excited input F, V1a, V2a) "
+        "or folders of them; RFC needs --gm",
+    )
     ap.add_argument("--law", nargs="+", choices=("ppf", "rfc"), default=["ppf", "rfc"])
     ap.add_argument(
-        "--deflections", nargs="+", type=float, default=list(DEFLECTIONS_DEG), metavar="DEG"
+        "--deflections",
+        nargs="+",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help=f"deflections to tune at (default {', '.join(f'{d:g}' for d in DEFLECTIONS_DEG)}; "
+        "with --bags: those of them the bags hold, else every one they hold)",
     )
     ap.add_argument(
         "--grid",
-        type=int,
+        type=number("grid", 21, low=2),
         nargs="+",
         default=[21],
         metavar="N",
         help="points per axis (one value, or three: K/gm zeta omega)",
     )
-    ap.add_argument("--ms-min", type=float, default=0.3, help="bound on 1/Ms (default 0.3)")
+    ap.add_argument(
+        "--ms-min",
+        type=number("ms_min", 0.3, low=0.0, high=1.0, high_open=True),
+        default=0.3,
+        help="bound on 1/Ms, in [0, 1) (default 0.3)",
+    )
     ap.add_argument(
         "--ms-loop",
         choices=tuple(LOOPS),
         default="a",
         help="loop the 1/Ms bound is taken on (default a: leafspring A alone)",
     )
-    ap.add_argument("--region-tol", type=float, default=0.02)
     ap.add_argument(
-        "--gm", type=float, default=None, help="gain margin to use (required for RFC on FRF data)"
+        "--region-tol",
+        type=number("region_tol", 0.02, low=0.0),
+        default=0.02,
+        help="optimal region: H2 <= (1 + tol) H2min, tol >= 0 (default 0.02)",
+    )
+    ap.add_argument(
+        "--gm",
+        type=number("gm", 1.0, low=0.0, low_open=True),
+        default=None,
+        help="gain margin to use, > 0 (required for RFC on FRF data)",
+    )
+    ap.add_argument(
+        "--per-leafspring",
+        action="store_true",
+        help="search dampers A and B independently (six parameters, 1/Ms >= --ms-min on loop "
+        "A, loop B and the 2x2 loop); writes per_leafspring.json into --out",
+    )
+    ap.add_argument(
+        "--gm-b", type=float, default=None, help="leafspring-B gain margin (--per-leafspring)"
     )
     ap.add_argument("--out", default="out/tuning", help="report folder (default out/tuning)")
     ap.add_argument("--no-plots", action="store_true")
@@ -70,20 +108,35 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         grid = Grid(n=args.grid[0] if len(args.grid) == 1 else tuple(args.grid))
-        if args.frd:
+        deflections = list(args.deflections or DEFLECTIONS_DEG)
+        if args.bags and (args.frd or args.model != "model"):
+            raise TuningInputError("--bags tunes on measured data: give neither --frd nor --model")
+        if args.bags:
+            source, bag_deflections = bag_source(args.bags, args.gm)
+            if args.deflections is None:
+                deflections = [d for d in DEFLECTIONS_DEG if d in bag_deflections]
+                deflections = deflections or bag_deflections
+        elif args.frd:
             from flexhinge_tuning.frf import load_frf_set
 
             data = load_frf_set(args.frd)
             source = FrdSource(data, name="frd", gm=args.gm)
         else:
             source = ModelSource(args.model, gm=args.gm)
+        if args.per_leafspring:
+            from flexhinge_tuning.per_leafspring import run_per_leafspring
+
+            run_per_leafspring(
+                source, args.law, args.deflections, grid, args.ms_min, args.out, args.gm_b
+            )
+            return 0
         results = []
         for law in args.law:
             progress = None if args.quiet else text_progress()
             r = tune(
                 source,
                 law,
-                args.deflections,
+                deflections,
                 grid,
                 ms_min=args.ms_min,
                 ms_loop=args.ms_loop,
@@ -114,6 +167,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     print(f"report: {args.out}/report.md ({len(rep['files'])} files)")
     return 0
+
+
+def bag_source(paths: Sequence[str], gm: float | None) -> tuple[Any, list[float]]:
+    """An `FrdSource` of the FRFs measured in identification bags, and its deflections."""
+    from flexhinge_tuning.bag_frd import frd_from_bags
+    from flexhinge_tuning.tuning import FrdSource
+
+    data = frd_from_bags(paths)
+    return FrdSource(data, name="bags", gm=gm), sorted(data)
 
 
 if __name__ == "__main__":

@@ -6,9 +6,9 @@ sample rate and how the excitation was made.  Two estimators:
 * **Periodic excitation** (:class:`PeriodicExcitation`, e.g. a periodic chirp): segment length =
   one period, rectangular window, no overlap, no detrending, the first ``drop_periods`` periods
   dropped (transient), the rest averaged.  For a periodic input in steady state every DFT bin is
-  leakage free, so H1 is exact up to noise (DESIGN.md section 7: ~1.5-2 % error, coherence
-  >= 0.998 at 2 kHz on the emulated rig).  Frequencies: the bins ``k fs / P`` inside
-  ``[f_lo_hz, f_hi_hz]`` that carry input power.
+  leakage free, so H1 is exact up to noise (docs/architecture.md, "Identification": ~1.5-2 %
+  error, coherence >= 0.998 at 2 kHz on the emulated rig, damped loops).  Frequencies: the bins
+  ``k fs / P`` inside ``[f_lo_hz, f_hi_hz]`` that carry input power.
 * **Non-periodic excitation** (:class:`WelchExcitation`): Welch averaging with a (Hann) window
   and overlap.
 
@@ -79,15 +79,20 @@ class PeriodicExcitation:
     ) -> PeriodicExcitation:
         """From the chirp definition an identification bag stores
         (``flexhinge_ident.chirp.ChirpSpec.definition``: ``period_samples``, ``n_periods``,
-        ``drop_periods``, ``f0_hz``, ``f1_effective_hz`` or ``f1_hz``, ``start_step``), for arrays
-        whose element 0 is plant step ``first_step``."""
+        ``drop_periods``, the claimed ``band_hz`` or else ``f0_hz`` and ``f1_effective_hz`` or
+        ``f1_hz``, ``start_step``), for arrays whose element 0 is plant step ``first_step``."""
         try:
             start = definition.get("start_step")
+            period, n_periods = int(definition["period_samples"]), int(definition["n_periods"])
+            f_lo, f_hi = definition.get(
+                "band_hz",
+                (definition["f0_hz"], definition.get("f1_effective_hz", definition["f1_hz"])),
+            )
             return cls(
-                int(definition["period_samples"]),
-                int(definition["n_periods"]),
-                float(definition["f0_hz"]),
-                float(definition.get("f1_effective_hz", definition["f1_hz"])),
+                period,
+                n_periods,
+                float(f_lo),
+                float(f_hi),
                 int(definition.get("drop_periods", 1)),
                 int(start) - int(first_step) if start is not None else 0,
             )

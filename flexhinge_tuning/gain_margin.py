@@ -2,8 +2,9 @@
 
 The thesis normalises the damper gain by "the gain margin of the voltage to voltage transfer of
 leafspring A" (eq. 7, ``K/gm``).  Made precise here: for a law with unit gain,
-``C1(s) = C(s)/K`` (PPF ``wc^2/(s^2 + 2 zc wc s + wc^2)``, RFC ``s^2/(...)``) closed around the
-piezo pair ``G(s)`` (V1a -> V1b) with the law's own feedback sign ``sigma`` (+1 PPF, -1 RFC),
+``C1(s) = C(s)/K`` (PPF ``wc^2/(s^2 + 2 zc wc s + wc^2)``, RFC ``s^2/(...)``; the law of
+:func:`flexhinge_control.resonant.unit_response`) closed around the piezo pair ``G(s)``
+(V1a -> V1b) with the law's own feedback sign ``sigma`` (+1 PPF, -1 RFC),
 the loop ``u = K sigma C1 y`` loses stability when ``K sigma C1(jw) G(jw) = 1``.  ``gm`` is the
 smallest ``K > 0`` for which that happens: ``1 / (sigma C1 G)`` at every frequency where
 ``sigma C1 G`` is real and positive, including ``w = 0``.
@@ -22,23 +23,25 @@ from collections.abc import Callable
 
 import numpy as np
 
-from flexhinge_control.resonant import FEEDBACK_SIGN
+from flexhinge_control.resonant import TUNABLE_LAWS, check_law, unit_response
 
 
 def unit_law_response(
-    law: str, zeta_c: float, omega_c_hz: float, freq_hz: np.ndarray
+    law: str,
+    zeta_c: float,
+    omega_c_hz: float,
+    freq_hz: np.ndarray,
+    omega_lp_hz: float | None = None,
 ) -> np.ndarray:
-    """Frequency response of the law with unit gain, sign folded in (``sigma C1(jw)``)."""
-    s = 2j * math.pi * np.asarray(freq_hz, dtype=float)
-    wc = 2 * math.pi * omega_c_hz
-    den = s**2 + 2 * zeta_c * wc * s + wc**2
-    if law == "ppf":
-        num = wc**2 + 0 * s
-    elif law == "rfc":
-        num = s**2
-    else:
-        raise ValueError(f"law must be 'ppf' or 'rfc', got {law!r}")
-    return FEEDBACK_SIGN[law] * num / den
+    """Frequency response of the law with unit gain, sign folded in (``sigma C1(jw)``), in Hz.
+
+    :func:`flexhinge_control.resonant.unit_response` with its frequencies given in Hz.
+    """
+    check_law(law, TUNABLE_LAWS)
+    wl = None if omega_lp_hz is None else 2 * math.pi * omega_lp_hz
+    return unit_response(
+        law, zeta_c, 2 * math.pi * omega_c_hz, 2 * math.pi * np.asarray(freq_hz, dtype=float), wl
+    )
 
 
 def loop_gain_margin(
@@ -48,6 +51,7 @@ def loop_gain_margin(
     omega_c_hz: float,
     f_max_hz: float = 20_000.0,
     n_points: int = 200_000,
+    omega_lp_hz: float | None = None,
 ) -> tuple[float, float]:
     """Smallest destabilising gain of the damper loop, and the frequency where it acts.
 
@@ -56,7 +60,7 @@ def loop_gain_margin(
     plant_response : callable
         ``G(freq_hz) -> complex ndarray``: the leafspring's voltage-to-voltage response
         (e.g. ``lambda f: model.frequency_response(deg, f)[3, 2]``).  Must accept ``f = 0``.
-    law : {'ppf', 'rfc'}
+    law : {'ppf', 'rfc', 'rfc_lp'}
         The damping law (its feedback sign is part of the loop).
     zeta_c, omega_c_hz : float
         Controller damping and frequency.
@@ -65,6 +69,8 @@ def loop_gain_margin(
     n_points : int
         Log-spaced grid points between 0.01 Hz and ``f_max_hz`` (crossings are refined by
         linear interpolation of the imaginary part).
+    omega_lp_hz : float, optional
+        Roll-off corner of ``rfc_lp`` (Hz).
 
     Returns
     -------
@@ -74,7 +80,9 @@ def loop_gain_margin(
         Frequency of the destabilising crossing (0 for the DC point).
     """
     f = np.concatenate([[0.0], np.geomspace(0.01, f_max_hz, n_points)])
-    return gain_margin_from_samples(f, plant_response(f), law, zeta_c, omega_c_hz)
+    return gain_margin_from_samples(
+        f, plant_response(f), law, zeta_c, omega_c_hz, omega_lp_hz=omega_lp_hz
+    )
 
 
 def gain_margin_from_samples(
@@ -83,6 +91,8 @@ def gain_margin_from_samples(
     law: str,
     zeta_c: float,
     omega_c_hz: float,
+    *,
+    omega_lp_hz: float | None = None,
 ) -> tuple[float, float]:
     """The same definition as :func:`loop_gain_margin`, on sampled response data.
 
@@ -111,7 +121,7 @@ def gain_margin_from_samples(
         Frequency of the destabilising crossing (0 for the DC point, nan if none).
     """
     f = np.asarray(freq_hz, dtype=float)
-    loop = unit_law_response(law, zeta_c, omega_c_hz, f) * np.asarray(response)
+    loop = unit_law_response(law, zeta_c, omega_c_hz, f, omega_lp_hz) * np.asarray(response)
     candidates: list[tuple[float, float]] = []
     start = 0
     if f[0] == 0.0:

@@ -5,7 +5,7 @@ Independent of the fitting script (tools/calibrate_fit.py): everything here goes
 python-control on ``DeflectionModel.state_space()`` (poles, frequency responses, feedback,
 sampling), except the H2 norm, which is computed by a Lyapunov equation on the closed loop and
 cross-checked by integrating |H(jw)|^2 (python-control's ``norm`` is unreliable for such lightly
-damped loops, DESIGN.md section 8).
+damped loops, docs/architecture.md, "Tuning").
 
 Per tabulated deflection it prints: the parasitic frequency (from the poles), the F->z1 peak, and
 for PPF (positive feedback, K = 0.51 gm, zeta_c = 0.12, omega_c = 1.30 omega_par) and RFC
@@ -23,18 +23,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import warnings
-from pathlib import Path
 
 import control as ct
 import numpy as np
 from scipy.integrate import trapezoid
 from scipy.optimize import minimize_scalar
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from flexhinge_plant.modal_model import DeflectionModel  # noqa: E402
+from flexhinge_plant.modal_model import DeflectionModel
 
 T = 1 / 2000
 PPF = (0.51, 0.12, 1.30)
