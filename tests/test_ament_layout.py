@@ -23,6 +23,7 @@ NODE_PACKAGES = (
     "flexhinge_bringup",
     "flexhinge_robustness",
     "flexhinge_foxglove",
+    "flexhinge_fit",
 )
 
 
