@@ -41,6 +41,8 @@ from flexhinge_runtime.arguments import OneLineParser, number, print_error, spec
 DEFLECTIONS_DEG = (0.0, 2.8, 5.7, 8.5)
 TUNE_DEFLECTIONS_DEG = (2.8, 5.7, 8.5)
 RIG_CALIBRATION = "rig"
+ROBUSTNESS_SAMPLES = 200
+"""Perturbed plants of the main job's robustness study (the full study: flexhinge-robustness)."""
 """The calibration of the emulated plant the experiment measures on (the thesis' hardware)."""
 #: ident input name -> column of the applied-actuator row (torque, force, v1a, v2a)
 _APPLIED_COLUMN = {"M": 0, "F": 1, "V1a": 2, "V2a": 3}
@@ -228,10 +230,13 @@ def run_experiment(
     beyond: bool = True,
     log: Callable[[str], None] = print,
     coherence: float = 0.0,
+    robustness_samples: int = ROBUSTNESS_SAMPLES,
 ) -> dict[str, Any]:
     """Run the whole experiment and write the report into ``out``; return the report content.
 
     ``coherence`` is the measured mode's target (0: fixed ``n_periods``, one dropped).
+    ``robustness_samples`` perturbed plants test the tuned settings over model uncertainty
+    (`flexhinge_robustness`, on a local dask cluster; 0 skips the study).
     """
     from flexhinge_plant.plant_model import load_model
     from flexhinge_tuning import tune
@@ -456,10 +461,30 @@ def run_experiment(
     lines += figures["markdown"]
     if computed is not None:
         lines += section
+    if robustness_samples:
+        log(f"5. robustness of the tuned settings: {robustness_samples} perturbed plants (dask)")
+        content["robustness"], robustness_md = _robustness(out, results, robustness_samples)
+        path.write_text(json.dumps(content, indent=2, default=_json_default))
+        lines += ["", robustness_md]
     with open(out / "report.md", "a") as md:
         md.write("\n".join(lines) + "\n")
     log(f"done in {summary['elapsed_s']:.0f} s: {out / 'report.md'} and {out / 'report.json'}")
     return content
+
+
+def _robustness(out: Path, results: dict[str, Any], n_samples: int) -> tuple[dict[str, Any], str]:
+    """The tuned settings (as the tuner normalised them on 'model') over the shipped model
+    uncertainty: the study's JSON, and its markdown section with ``robustness.png``."""
+    from flexhinge_robustness.cluster import study_client
+    from flexhinge_robustness.plot import robustness_plot
+    from flexhinge_robustness.section import robustness_section
+    from flexhinge_robustness.study import robustness_response
+
+    settings = {law: tuple(r.optimum) for law, r in results.items()}
+    with study_client() as client:
+        study = robustness_response(client, "model", tuple(settings), n_samples, settings=settings)
+    robustness_plot(study, out / "robustness.png")
+    return study.to_dict(), robustness_section(study, figure="robustness.png", level=2)
 
 
 def _thesis_figures(
@@ -530,6 +555,12 @@ def build_parser() -> OneLineParser:
         help="skip 'Beyond the thesis' (per-leafspring and scheduled PPF on the rig)",
     )
     parser.add_argument(
+        "--robustness-samples",
+        type=number("robustness-samples", ROBUSTNESS_SAMPLES, low=0),
+        default=ROBUSTNESS_SAMPLES,
+        help="perturbed plants of the robustness study of the tuned settings (0: none)",
+    )
+    parser.add_argument(
         "--coherence",
         type=number("coherence", 0.0, low=0.0, high=1.0, high_open=True),
         default=0.0,
@@ -557,6 +588,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             beyond=not args.no_beyond,
             log=lambda text: print(text, flush=True),
             coherence=args.coherence,
+            robustness_samples=args.robustness_samples,
         )
     except ValueError as err:
         return print_error("flexhinge-experiment", err)

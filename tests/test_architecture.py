@@ -21,10 +21,10 @@ LAYERS = {
     "flexhinge_control": 3,
     "flexhinge_ident": 4,
     "flexhinge_tuning": 4,
-    "flexhinge_bringup": 5,
+    "flexhinge_bringup": 6,
     "flexhinge_robustness": 5,
     "flexhinge_foxglove": 5,
-    "flexhinge_fit": 6,
+    "flexhinge_fit": 7,
 }
 
 

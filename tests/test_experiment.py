@@ -14,7 +14,9 @@ RIG_PARASITIC_HZ = {"0": 56.4, "2.8": 45.6, "5.7": 36.7, "8.5": 30.1}
 
 @pytest.mark.timeout(1800)
 def test_experiment_identifies_tunes_applies_and_reports(tmp_path):
-    run_experiment(tmp_path, period_s=1.0, n_periods=3, settle_s=1.5, grid=9, log=print)
+    run_experiment(
+        tmp_path, period_s=1.0, n_periods=3, settle_s=1.5, grid=9, log=print, robustness_samples=8
+    )
     report = json.loads((tmp_path / "report.json").read_text())
     experiment = report["experiment"]
     # plant properties measured from the identification bags land on the rig calibration
@@ -38,6 +40,20 @@ def test_experiment_identifies_tunes_applies_and_reports(tmp_path):
     assert (tmp_path / "bags" / "open_loop_F" / "metadata.yaml").is_file()
     assert any(p.suffix == ".png" for p in tmp_path.iterdir())
     _check_beyond_the_thesis(report, md, tmp_path)
+    _check_robustness(report, md, tmp_path)
+
+
+def _check_robustness(report: dict, md: str, folder) -> None:
+    """The tuned settings' robustness over the shipped uncertainty, as numbers and a plot."""
+    study = report["robustness"]
+    assert study["n_samples"] == 8 and set(study["laws"]) == {"ppf", "rfc"}
+    tuned = {r["law"]: r["optimum"] for r in report["table_1"]}
+    for law, entry in study["laws"].items():
+        assert len(entry["stable"]) == 8
+        assert 0.0 <= entry["probability_stable"] <= 1.0
+        assert entry["settings"]["normalised"] == pytest.approx(tuned[law])
+    assert "## Robustness of the damper settings" in md and "not comparisons with the thesis" in md
+    assert (folder / "robustness.png").stat().st_size > 10_000
 
 
 def _check_beyond_the_thesis(report: dict, md: str, folder) -> None:
