@@ -103,6 +103,7 @@ class ReplayNode(Node):
         self._stop = threading.Event()
         self.error = ""
         self.bad_chunks: list[BadChunk] = []
+        self.refused = ""  # why the replay refused to start (a live graph), or ""
         self.max_late_s = 0.0  # worst lateness of a publication against its due time
         self._thread = threading.Thread(target=self._play, name="replay", daemon=True)
         self._thread.start()
@@ -127,13 +128,21 @@ class ReplayNode(Node):
                 break
             time.sleep(0.05)
         if live:
-            first = live[0]
-            raise ParameterError(
-                "force",
-                f"{', '.join(live)} already published in this graph (a running rig?): replaying "
-                f"would mix recorded and live samples; remap (remap:={first}:=/replay{first}) "
-                "or force:=true",
-            )
+            raise ParameterError("force", _refusal(live))
+
+    def _live_now(self) -> list[str]:
+        """Replayed, unremapped loop topics that another node publishes too (checked again
+        once the subscribers are matched: by then discovery has seen their participants)."""
+        s = self.settings
+        if s.force:
+            return []
+        return [
+            n
+            for n in self.selected
+            if n in LOOP_TOPIC_NAMES
+            and s.remap.get(n, n) == n
+            and self.count_publishers(n) > 1  # more than this node's own publisher
+        ]
 
     def _wait_for_subscribers(self) -> None:
         s = self.settings
@@ -207,6 +216,11 @@ class ReplayNode(Node):
         s = self.settings
         try:
             self._wait_for_subscribers()
+            live = self._live_now()
+            if live:
+                self.refused = _refusal(live)
+                print(f"flexhinge-bag replay: {self.refused}", file=sys.stderr, flush=True)
+                return
             if s.start_delay_s > 0:
                 self._stop.wait(s.start_delay_s)
             start_wall = time.monotonic()
@@ -234,7 +248,10 @@ class ReplayNode(Node):
                 self.error = f"replay stopped: {err}"
         finally:
             self.finished.set()
-            if not self._stop.is_set():
+            if self.refused:
+                if s.exit_when_done:
+                    self.context.try_shutdown()
+            elif not self._stop.is_set():
                 print(
                     f"flexhinge-bag replay: published {self.published} of {self.total} messages "
                     f"from {s.bag}"
@@ -269,6 +286,14 @@ class ReplayNode(Node):
         self.reader.close()
 
 
+def _refusal(live: list[str]) -> str:
+    first = live[0]
+    return (
+        f"{', '.join(live)} already published in this graph (a running rig?): replaying would "
+        f"mix recorded and live samples; remap (remap:={first}:=/replay{first}) or force:=true"
+    )
+
+
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of the replay node (``flexhinge-bag replay`` builds its arguments)."""
     made: list[ReplayNode] = []
@@ -279,6 +304,8 @@ def main(args: Sequence[str] | None = None) -> int:
         return [node]
 
     code = spin_nodes(make, args)
+    if code == 0 and made and made[0].refused:
+        return 2  # as a refusal at start-up
     if code == 0 and made and (made[0].error or made[0].bad_chunks):
         return 1  # the bag was not replayed whole
     return code
