@@ -375,6 +375,7 @@ def run_experiment(
                         (gain_ratio, zeta_c, freq_ratio),
                         stable=stable,
                         plant=RIG_CALIBRATION,
+                        trip_cause="" if stable else str(trip_causes[law][deg] or ""),
                     )
                 )
                 log(

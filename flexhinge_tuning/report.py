@@ -89,6 +89,9 @@ class MeasuredDeflection:
         experiment); it decides which thesis comparisons are calibration targets
         (:func:`flexhinge_tuning.thesis.basis`). ``""`` for hardware: every comparison is then a
         prediction.
+    trip_cause : str
+        Why the rig tripped when ``stable`` is ``False`` (the plant's fault, e.g.
+        ``"V1b ADC over range"``); ``""`` if not known.
     """
 
     deflection_deg: float
@@ -99,6 +102,7 @@ class MeasuredDeflection:
     variations: Mapping[str, Any] = field(default_factory=dict)
     stable: bool | None = None
     plant: str = ""
+    trip_cause: str = ""
 
 
 def _channel(est: Any, output: str, input_: str):
@@ -284,6 +288,7 @@ def measured_table(
             "law": m.law,
             "params": list(m.params) if m.params else None,
             "stable": m.stable,
+            "trip_cause": m.trip_cause or None,
         }
         if m.closed_loop is not None:
             chc = _channel(m.closed_loop, "z1", "F")
@@ -994,7 +999,7 @@ def _md_table_5(c: ReportContent) -> list[str]:
     lines5 = []
     for x in rows5:
         measured_db = (
-            "UNSTABLE (rig tripped)"
+            f"UNSTABLE (rig tripped: {x.get('trip_cause') or 'cause unknown'})"
             if x["stable"] is False
             else _fmt(x["peak_reduction_db"], ".1f")
         )

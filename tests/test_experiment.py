@@ -35,7 +35,9 @@ def test_experiment_identifies_tunes_applies_and_reports(tmp_path):
     md = (tmp_path / "report.md").read_text()
     assert "Table 1" in md
     table_5 = md.split("## Table 5", 1)[1].split("\n## ", 1)[0]
-    assert table_5.count("| RFC |") == 4 and table_5.count("UNSTABLE (rig tripped)") == 4
+    assert table_5.count("| RFC |") == 4 and table_5.count("UNSTABLE (rig tripped: ") == 4
+    assert "cause unknown" not in table_5
+    assert all(row["trip_cause"] for row in rfc_rows)
     assert table_5.count("| PPF |") == 4
     assert (tmp_path / "bags" / "open_loop_F" / "metadata.yaml").is_file()
     assert any(p.suffix == ".png" for p in tmp_path.iterdir())

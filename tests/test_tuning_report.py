@@ -196,3 +196,18 @@ def test_every_thesis_comparison_says_whether_it_was_fitted(small, tmp_path) -> 
     md = (tmp_path / "report.md").read_text()
     assert BASIS_LEGEND in md
     assert "(15.3*)" in md and "(14.8)" in md  # PPF fitted, RFC predicted at 8.5 deg
+
+
+def test_table_5_names_the_trip_cause_next_to_unstable(small, tmp_path) -> None:
+    tripped = dataclasses.replace(
+        _measured(5.7, "rfc", TABLE_1["rfc"])[0],
+        closed_loop=None,
+        stable=False,
+        plant="rig",
+        trip_cause="V1b ADC over range",
+    )
+    write_report(tmp_path, small, measured=[tripped], plots=False)
+    (row,) = json.loads((tmp_path / "report.json").read_text())["table_5"]
+    assert row["stable"] is False and row["trip_cause"] == "V1b ADC over range"
+    md = (tmp_path / "report.md").read_text()
+    assert "UNSTABLE (rig tripped: V1b ADC over range)" in md
