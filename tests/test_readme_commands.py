@@ -38,6 +38,8 @@ PLANS: dict[str, tuple[str, str | None]] = {
     "flexhinge-bringup --mode multiprocess": ("interrupt", None),
     "flexhinge-bringup --params-file my_rig.yaml "
     "--ros-args -p nominal_holder:deflection_deg:=8.5": ("interrupt", None),
+    "flexhinge-bringup --foxglove": ("interrupt", None),
+    "flexhinge-foxglove": ("graph-interrupt", None),
     "flexhinge-param set /nominal_holder deflection_deg:=8.5": ("graph", None),
     "flexhinge-param set /damper_a law:=ppf gm:=48.4 omega_par_hz:=41 gain_ratio:=0.51 "
     "zeta_c:=0.12 freq_ratio:=1.3": ("graph", None),
