@@ -36,6 +36,7 @@ PLANS: dict[str, tuple[str, str | None]] = {
     "flexhinge-model-summary --calibration rig": ("run", None),
     "flexhinge-bringup": ("interrupt", None),
     "flexhinge-bringup --mode multiprocess": ("interrupt", None),
+    "flexhinge-bringup --mode multiprocess --respawn": ("interrupt", None),
     "flexhinge-bringup --params-file my_rig.yaml "
     "--ros-args -p nominal_holder:deflection_deg:=8.5": ("interrupt", None),
     "flexhinge-bringup --foxglove": ("interrupt", None),
