@@ -204,6 +204,8 @@ class _Projection:
         self.fixed = fixed
         self.fixed_delays = fixed_delays
         self.weights = [ch.weights() for ch in channels]
+        self._cache_key: bytes | None = None
+        self._cache: dict = {}
 
     def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
         m = self.n_modes
@@ -214,9 +216,13 @@ class _Projection:
             delays = {name: float(x[2 * m + k]) * 1e-3 for k, name in enumerate(self.inputs)}
         return f, zeta, delays
 
-    def solve(self, x: np.ndarray):
+    def solve(self, x: np.ndarray, keep: Sequence[int] | None = None):
         f, zeta, delays = self.unpack(x)
-        bases: dict[str, tuple[np.ndarray, np.ndarray, list[np.ndarray]]] = {}
+        key = x.tobytes()
+        if self._cache_key != key:  # the bases depend on x only: reused while pruning
+            self._cache_key, self._cache = key, {}
+        bases = self._cache
+        idx = np.arange(self.n_modes) if keep is None else np.asarray(list(keep), dtype=int)
         out = []
         coefs = []
         for ch, w in zip(self.channels, self.weights, strict=True):
@@ -233,14 +239,15 @@ class _Projection:
                 ]
                 bases[ch.input] = (np.column_stack(cols), psi, fixed)
             phi, psi, fixed = bases[ch.input]
+            phi = phi[:, idx]
             target = np.nan_to_num(ch.response).copy()
             for fm, resp in zip(self.fixed, fixed, strict=True):
                 target -= fm.c.get(ch.output, 0.0) * fm.b.get(ch.input, 0.0) * resp
             has_d = ch.input in PIEZO_INPUTS and ch.output in PIEZO_OUTPUTS
             # a mode outside this channel's band is not identifiable in it (its residue would
             # only absorb the misfit): left out of the channel, its residue there unknown
-            inside = (f >= BAND_MARGIN[0] * ch.freq_hz.min()) & (
-                f <= BAND_MARGIN[1] * ch.freq_hz.max()
+            inside = (f[idx] >= BAND_MARGIN[0] * ch.freq_hz.min()) & (
+                f[idx] <= BAND_MARGIN[1] * ch.freq_hz.max()
             )
             a = np.column_stack([phi[:, inside], psi]) if has_d else phi[:, inside]
             aw = a * w[:, None]
@@ -256,8 +263,8 @@ class _Projection:
             dof = max(design.shape[0] - design.shape[1], 1)
             var = float(np.sum(np.abs(res) ** 2)) / dof
             sigma = np.sqrt(np.diag(np.linalg.pinv(design.T @ design)) * var) / scale
-            r = np.full(self.n_modes, np.nan)
-            r_sigma = np.full(self.n_modes, np.nan)
+            r = np.full(idx.size, np.nan)
+            r_sigma = np.full(idx.size, np.nan)
             n_in = int(inside.sum())
             r[inside] = sol[:n_in]
             r_sigma[inside] = sigma[:n_in]
@@ -315,13 +322,7 @@ def _prune(problem: _Projection, x: np.ndarray, keep_ratio: float) -> list[int]:
 
 
 def _channel_costs(problem: _Projection, x: np.ndarray, keep: Sequence[int]) -> list[float]:
-    m = problem.n_modes
-    idx = list(keep)
-    sub = _Projection(
-        problem.channels, problem.fs, len(idx), problem.inputs, problem.fixed, problem.fixed_delays
-    )
-    xs = np.concatenate([x[:m][idx], x[m : 2 * m][idx], x[2 * m :]])
-    res = sub.residual(xs)
+    res = problem.solve(x, keep)[0]
     out, start = [], 0
     for ch in problem.channels:
         n = 2 * ch.freq_hz.size

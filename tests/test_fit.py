@@ -190,7 +190,7 @@ def test_vector_fitting_recovers_the_sampled_rig_poles():
     """On exact sampled-rig responses the z-domain fit finds every mode the channels see."""
     from flexhinge_fit.vector_fit import starting_poles, vector_fit
     from flexhinge_plant.plant_model import load_model
-    from flexhinge_tuning.simulate import sampled_response
+    from flexhinge_tuning.verification.simulate import sampled_response
 
     model, fs = load_model("rig"), 2000.0
     f = np.arange(10.0, 951.0, 2.0)
