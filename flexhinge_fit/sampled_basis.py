@@ -7,9 +7,9 @@ sampled rig latches ``y[k] = C x[k+1] + D u[k]`` at the end of step ``k``
 ``z = exp(j w T)``, with ``Ad, Bd`` the zero-order-hold discretisation of the continuous plant
 (one sample ahead of :func:`flexhinge_tuning.verification.simulate.sampled_response`, which
 leaves out the ``z``: a measured F -> z1 leads it by 0.5 ms, 10.6 deg at 60 Hz, on a bag of the
-rig).  The fit is linear in the modal residues once the poles and the actuator delay are fixed, so it needs
-the sampled response of each piece on its own: one mode behind one actuator channel, and the
-actuator channel alone (for the feed-through).
+rig).  The fit is linear in the modal residues once the poles and the actuator delay are
+fixed, so it needs the sampled response of each piece on its own: one mode behind one actuator
+channel, and the actuator channel alone (for the feed-through).
 """
 
 from __future__ import annotations
