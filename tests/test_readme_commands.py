@@ -22,6 +22,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 QUICK_IDENT = " --deflections 0 --period 0.2 --periods 2 --drop 1 --settle 0.2 --tolerance 0"
+#: the shortest identification an FRF (two averaged periods) can be estimated from
+FRF_IDENT = " --deflections 0 --period 0.5 --periods 3 --drop 1 --settle 0.2 --tolerance 0"
 
 # command as written in the README -> (plan, command actually run, or None for as written)
 PLANS: dict[str, tuple[str, str | None]] = {
@@ -61,6 +63,27 @@ PLANS: dict[str, tuple[str, str | None]] = {
     "flexhinge-bag replay run1 --topics /rig/sensors --remap /rig/sensors:=/old/sensors": (
         "run",
         "flexhinge-bag replay run1 --topics /rig/sensors --remap /rig/sensors:=/old/sensors --fast",
+    ),
+    # deflection schedules: a short table from the model, short identification bags for the
+    # table from bags, and the live switch to a scheduled damper
+    "flexhinge-schedule --model rig --leafspring a -o sched_a.json": (
+        "run",
+        "flexhinge-schedule --model rig --leafspring a --deflections 0,8.5 -o sched_a.json",
+    ),
+    "flexhinge-schedule --bags out/bags/open_loop_F out/bags/open_loop_V1a -o sched_a.json": (
+        "graph",
+        "mkdir -p out/bags && flexhinge-ident -o out/bags/open_loop_F"
+        + FRF_IDENT
+        + " && flexhinge-ident --input "
+        "V1a -o out/bags/open_loop_V1a" + FRF_IDENT + " && flexhinge-schedule --bags "
+        "out/bags/open_loop_F out/bags/open_loop_V1a -o sched_a.json",
+    ),
+    "flexhinge-param set /damper_a law:=ppf gain_ratio:=0.51 zeta_c:=0.12 freq_ratio:=1.3 "
+    "schedule:=$PWD/sched_a.json": (
+        "graph",
+        "flexhinge-schedule --model rig --deflections 0,8.5 -o sched_a.json && "
+        "flexhinge-param set /damper_a law:=ppf gain_ratio:=0.51 zeta_c:=0.12 freq_ratio:=1.3 "
+        "schedule:=$PWD/sched_a.json && flexhinge-param set /damper_a law:=off",
     ),
     # run3 is a recording killed with SIGKILL, made first
     "flexhinge-bag recover run3": (
