@@ -58,6 +58,7 @@ from std_msgs.msg import String
 from flexhinge_ident import ident_topics
 from flexhinge_ident.bag_writer import BagWriter
 from flexhinge_ident.chirp import EXCITATION_FIELDS, ChirpError
+from flexhinge_ident.ident_phases import ACTIVE, Phase, check_transition
 from flexhinge_ident.ident_sequence import IdentSequence
 from flexhinge_ident.params import (
     IDENT_READ_ONLY,
@@ -110,7 +111,7 @@ class IdentNode(Node):
         mode = s.record.time_mode
         self.chirp = s.chirp
         self.failure = ""
-        self.state = "wait_graph"
+        self.state = Phase.WAIT_GRAPH
         self.sequence: IdentSequence | None = None
         self.definitions: list[dict[str, Any]] = []
         self.parameters: dict[str, dict[str, Any]] = {}
@@ -221,18 +222,22 @@ class IdentNode(Node):
 
     def _fail(self, reason: str) -> None:
         if self.failure:
-            if self.state == "restore":
+            if self.state == Phase.RESTORE:
                 self._shutdown()  # restoring failed too: stop trying
             return
         self.failure = reason
         self.get_logger().error(f"identification failed: {reason}")
         self._finish_recording()
-        if self.state == "restore":
+        if self.state == Phase.RESTORE:
             self._shutdown()
         else:
             self._restore()
 
     # -- state machine (wall-clock side) -----------------------------------------------------
+
+    def _enter(self, phase: Phase) -> None:
+        """Go to ``phase`` (`flexhinge_ident.ident_phases` holds the sequence and checks it)."""
+        self.state = check_transition(self.state, phase)
 
     def _tick(self) -> None:
         now = time.monotonic()
@@ -240,22 +245,22 @@ class IdentNode(Node):
             if now > deadline and not future.done():
                 self._pending.remove((future, deadline, what))
                 self._fail(f"{what}: no answer within {_REQUEST_TIMEOUT_S:g} s")
-        if self.state == "wait_graph":
+        if self.state == Phase.WAIT_GRAPH:
             missing = self._graph_missing()
             if not missing:
-                self.state = "snapshot"
+                self._enter(Phase.SNAPSHOT)
                 self._snapshot()
             elif now - self._started_wall > self.settings.graph_timeout_s:
-                self.state = "failed"
+                self._enter(Phase.FAILED)
                 self.failure = (
                     f"the graph is not complete after {self.settings.graph_timeout_s:g} s: "
                     f"{'; '.join(missing)}"
                 )
                 self.get_logger().error(self.failure)
                 self._shutdown()
-        elif self.state == "snapshot" and now > self._snapshot_deadline:
+        elif self.state == Phase.SNAPSHOT and now > self._snapshot_deadline:
             self._snapshot_done(timed_out=True)
-        elif self.state == "sync" and now > self._sync_deadline:
+        elif self.state == Phase.SYNC and now > self._sync_deadline:
             self._fail(
                 f"no sample flagged STATUS_WAITS_FOR_EXCITATION within {_REQUEST_TIMEOUT_S:g} s "
                 "of adding 'excitation' to the plant's required_commands (is the plant paused?)"
@@ -357,14 +362,14 @@ class IdentNode(Node):
         return keep
 
     def _snapshot_done(self, timed_out: bool = False) -> None:
-        if self.state != "snapshot":
+        if self.state != Phase.SNAPSHOT:
             return
         if not timed_out and (self._originals_left > 0 or self._snapshot_left > 0):
             return
         if self._originals_left > 0:
             self._fail("the plant, holder or dampers did not answer a parameter request")
             return
-        self.state = "configure"
+        self._enter(Phase.CONFIGURE)
         try:
             self._configure()
         except (IdentError, ChirpError, ValueError) as err:
@@ -427,7 +432,7 @@ class IdentNode(Node):
             self._start_recording(from_step=0)
             self._run()
             return
-        self.state = "sync"
+        self._enter(Phase.SYNC)
         self._sync_deadline = time.monotonic() + _REQUEST_TIMEOUT_S
 
     def _start_recording(self, from_step: int) -> None:
@@ -462,7 +467,7 @@ class IdentNode(Node):
     def _run(self) -> None:
         if self.failure:
             return
-        self.state = "run"
+        self._enter(Phase.RUN)
         self._run_wall = time.monotonic()
         self._run_step0 = max(self._last_step, 0)
         self.get_logger().info(f"running ({self.sequence.expected_steps()} steps expected)")
@@ -491,7 +496,7 @@ class IdentNode(Node):
         self.get_logger().warning(
             f"the plant tripped at step {step}: {self.trip}; ending the run (the bag keeps why)"
         )
-        self.state = "tail"
+        self._enter(Phase.TAIL)
         self._tail_left = max(1, round(_TAIL_S * self.chirp.sample_rate_hz))
 
     def _on_sample(self, data: bytes) -> None:
@@ -502,16 +507,16 @@ class IdentNode(Node):
             return
         if self._held is not None:
             return  # waiting for a setpoint move to be applied before answering
-        if self.state == "sync" and status & SensorSample.STATUS_WAITS_FOR_EXCITATION:
+        if self.state == Phase.SYNC and status & SensorSample.STATUS_WAITS_FOR_EXCITATION:
             self._start_recording(from_step=step)  # the plant is paced by this node from here
             self._run()
-        if self.state == "run" and status & SensorSample.STATUS_FAULT:
+        if self.state == Phase.RUN and status & SensorSample.STATUS_FAULT:
             self._tripped(step)
-        if self.state != "run" or self.sequence is None:
-            if self.state == "tail":
+        if self.state != Phase.RUN or self.sequence is None:
+            if self.state == Phase.TAIL:
                 self._tail_left -= 1
                 if self._tail_left <= 0:
-                    self.state = "restore"
+                    self._enter(Phase.RESTORE)
                     self._finish_recording()
                     self._restore()
             self._answer(sec, nanosec, step, 0.0)
@@ -520,7 +525,7 @@ class IdentNode(Node):
         if decision.defined is not None:
             self._publish_definition(decision.defined)
         if decision.finished:
-            self.state = "tail"
+            self._enter(Phase.TAIL)
             self._tail_left = max(1, round(_TAIL_S * self.chirp.sample_rate_hz))
             self._answer(sec, nanosec, step, 0.0)
             return
@@ -597,15 +602,15 @@ class IdentNode(Node):
         holder = self.original.get(self._client(s.holder_node).remote_node_name)
         if holder is not None:
             steps.append((s.holder_node, {"deflection_deg": holder["deflection_deg"]}))
-        self.state = "restore"
+        self._enter(Phase.RESTORE)
         self._chain(steps, self._shutdown)
 
     def _shutdown(self) -> None:
         if not self._restored.done():
-            self._restored.set_result(self.state == "restore")
-        if self.state != "failed":
-            self.state = "failed" if self.failure else "done"
-        if self.state == "done":
+            self._restored.set_result(self.state == Phase.RESTORE)
+        if self.state != Phase.FAILED:
+            self._enter(Phase.FAILED if self.failure else Phase.DONE)
+        if self.state == Phase.DONE:
             self._print("done", final=True)
         if self.settings.exit_when_done:
             self.context.try_shutdown()
@@ -618,7 +623,7 @@ class IdentNode(Node):
         print(f"{prefix}flexhinge-ident: {text}", end=end, file=sys.stderr, flush=True)
 
     def _progress(self) -> None:
-        if self.state in ("run", "tail") and self.sequence is not None:
+        if self.state in (Phase.RUN, Phase.TAIL) and self.sequence is not None:
             fraction, what = self.sequence.progress()
             steps = self._last_step - self._run_step0
             rate = steps / max(1e-9, time.monotonic() - self._run_wall)
@@ -627,12 +632,12 @@ class IdentNode(Node):
                 f"[{bar:<20}] {100 * fraction:3.0f}% | {what} | step {self._last_step} "
                 f"({rate:,.0f} steps/s) | {self.recorder.status_line()}"
             )
-        elif self.state == "wait_graph":
+        elif self.state == Phase.WAIT_GRAPH:
             missing = self._graph_missing()
             self._print(f"waiting for the graph: {'; '.join(missing) or 'ready'}")
-        elif self.state in ("snapshot", "configure"):
+        elif self.state in (Phase.SNAPSHOT, Phase.CONFIGURE):
             self._print(f"{self.state}: reading parameters, setting the graph up")
-        elif self.state == "sync":
+        elif self.state == Phase.SYNC:
             self._print("sync: waiting until the plant waits for the excitation")
 
     def stop_requested(self) -> Future | None:
@@ -643,9 +648,9 @@ class IdentNode(Node):
         there is nothing to restore.  Meanwhile the node goes on answering the plant's samples
         (with zero), so the lockstep does not wait for it.
         """
-        if self.state == "restore":
+        if self.state == Phase.RESTORE:
             return self._restored  # the run has ended and is restoring the graph already
-        interrupted = self.state in ("wait_graph", "snapshot", "configure", "sync", "run", "tail")
+        interrupted = self.state == Phase.WAIT_GRAPH or self.state in ACTIVE
         if not interrupted or not self.original:
             return None
         if not self.failure:
@@ -660,15 +665,7 @@ class IdentNode(Node):
         if self._closed:
             return
         self._closed = True
-        interrupted = self.state in (
-            "wait_graph",
-            "snapshot",
-            "configure",
-            "sync",
-            "run",
-            "tail",
-            "restore",
-        )
+        interrupted = self.state not in (Phase.DONE, Phase.FAILED)
         if interrupted and not self.failure:
             self.failure = f"interrupted in state {self.state}"
         if self.writer is None:

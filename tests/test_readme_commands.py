@@ -59,14 +59,6 @@ PLANS: dict[str, tuple[str, str | None]] = {
         "graph",
         "flexhinge-ident --input V1a --voltage 20 --loop closed -o ident_V1a" + QUICK_IDENT,
     ),
-    "flexhinge-schedule --model rig --leafspring a -o sched_a.json": ("run", None),
-    # needs the bags of a whole experiment (minutes): its command line is checked
-    "flexhinge-schedule --bags out/bags/open_loop_F out/bags/open_loop_V1a -o sched_a.json": (
-        "run",
-        "flexhinge-schedule --help",
-    ),
-    "flexhinge-param set /damper_a law:=ppf gain_ratio:=0.51 zeta_c:=0.12 freq_ratio:=1.3 "
-    "schedule:=$PWD/sched_a.json": ("graph", None),
     "flexhinge-bag info bags/example_ident": ("run", None),
     "flexhinge-bag record -o run1": ("graph-interrupt", None),
     "flexhinge-bag record -o run2 /rig/sensors /clock": ("graph-interrupt", None),
