@@ -361,9 +361,12 @@ def test_after_sigkill_the_plant_drops_the_lost_participant_and_its_diagnostic_c
             assert time.monotonic() - killed_at < timeout_s + 5.0, "excitation never dropped"
             time.sleep(0.05)
         dropped_after_s = time.monotonic() - killed_at
-        step = rig.plant.step
-        time.sleep(1.0)  # > statistics_period_s: a fresh diagnostic is out
-        assert rig.plant.step > step + 100  # the lockstep goes on without it
+        step, dropped_at = rig.plant.step, time.monotonic()
+        # the lockstep goes on without it: 100 more steps (how fast is for benchmarks), and a
+        # fresh diagnostic is out (> statistics_period_s after the drop)
+        while rig.plant.step <= step + 100 or time.monotonic() - dropped_at < 1.0:
+            assert time.monotonic() - dropped_at < 60.0, f"the loop stopped at {rig.plant.step}"
+            time.sleep(0.05)
         (last,) = rig.recorder.diagnostics[-1].status
         rig.stop_background()
     assert rig.plant.settings.required_commands == ("torque", "force", "v1a", "v2a")
