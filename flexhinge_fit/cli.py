@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -51,6 +52,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--json", type=Path, help="also write the held-out result as JSON")
     parser.add_argument(
+        "--report",
+        type=Path,
+        help="a report folder (report.md, report.json of flexhinge-experiment): add the "
+        "held-out check to it",
+    )
+    parser.add_argument(
         "--min-coherence",
         type=float,
         default=0.9,
@@ -65,6 +72,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.output is None and args.hold_out is None:
         parser.error("give -o FITTED.toml, --hold-out DEG,..., or both")
+    if args.report is not None and (
+        args.hold_out is None or not (args.report / "report.json").is_file()
+    ):
+        parser.error("--report needs --hold-out and a folder holding report.md and report.json")
     if not 0.0 < args.min_coherence < 1.0:
         parser.error(f"--min-coherence must be in (0, 1), got {args.min_coherence:g}")
     if args.output is not None and args.output.suffix != ".toml":
@@ -103,6 +114,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("\n".join(result.lines()))
             if args.json is not None:
                 args.json.write_text(json.dumps(result.to_dict(), indent=2))
+            if args.report is not None:
+                _add_to_report(args.report, result, args.output)
     except (FitDataError, ModelFileError) as err:
         print(f"flexhinge-fit: {err}", file=sys.stderr)
         return 2
@@ -110,6 +123,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"flexhinge-fit: {err.filename or ''}: {err.strerror}", file=sys.stderr)
         return 2
     return 0
+
+
+def _add_to_report(folder: Path, result, fitted: Path | None) -> None:
+    """Append the held-out check to a report: a section of report.md, ``model_update`` in
+    report.json (written to a temporary name and renamed)."""
+    from flexhinge_fit.holdout import holdout_markdown
+
+    path = folder / "report.json"
+    content = json.loads(path.read_text())
+    content["model_update"] = {
+        "fitted_calibration": None if fitted is None else str(fitted),
+        "holdout": result.to_dict(),
+    }
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(content, indent=2))
+    os.replace(tmp, path)
+    with open(folder / "report.md", "a") as md:
+        md.write("\n" + holdout_markdown(result))
 
 
 if __name__ == "__main__":

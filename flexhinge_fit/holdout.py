@@ -112,6 +112,31 @@ class HoldoutResult:
         return out
 
 
+def holdout_markdown(result: HoldoutResult, level: int = 2) -> str:
+    """The held-out check as a markdown section (a report's part; nothing computed here)."""
+    fit_at = ", ".join(f"{d:g}" for d in result.fit_deflections_deg)
+    predicted_at = ", ".join(f"{d:g}" for d in result.predicted_deflections_deg)
+    lines = [
+        f"{'#' * level} A model from the bags: held-out check",
+        "",
+        f"A calibration fitted to the identification bags at {fit_at} deg only (`flexhinge-fit`, "
+        f"vector fitting), used to predict the rig at {predicted_at} deg, against what the bags "
+        "measured there. These are predictions of the fitted model compared with the emulated "
+        f"rig's own measurements, not with the thesis; PPF at {tuple(result.ppf_point)} "
+        "(K/gm, zeta_c, omega_c/omega_par).",
+        "",
+        "| deg | quantity | predicted | measured | error |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for r in result.rows:
+        rel = f" ({100 * r.relative_error:+.1f} %)" if r.unit in ("Hz", "V/V") else ""
+        lines.append(
+            f"| {r.deflection_deg:g} | {r.quantity} [{r.unit}] | {r.predicted:.4g} | "
+            f"{r.measured:.4g} | {r.error:+.3g}{rel} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def _frd(channels, freq_hz: np.ndarray):
     """A 5x4 named FRD from measured channels on a common grid (NaN where not measured)."""
     import control

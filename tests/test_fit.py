@@ -165,10 +165,28 @@ def test_holdout_check_predicts_the_middle_deflection(rig_bags, tmp_path):
     # measured at 5.7 deg: the rig's 36.7 Hz; gm hardly moves with the deflection
     assert quantities["omega_par_hz"]["measured"] == pytest.approx(36.7, rel=0.01)
     assert abs(quantities["gm_ppf"]["relative_error"]) < 0.05
-    done = _run_fit(*map(str, rig_bags), "--hold-out", "5.7", "--json", str(tmp_path / "h.json"))
+    (tmp_path / "report.md").write_text("# a report\n")
+    (tmp_path / "report.json").write_text('{"table_1": []}')
+    done = _run_fit(
+        *map(str, rig_bags),
+        "--hold-out",
+        "5.7",
+        "--json",
+        str(tmp_path / "h.json"),
+        "--report",
+        str(tmp_path),
+    )
     assert done.returncode == 0, done.stderr
     assert "held-out check: fitted at 0, 8.5 deg, predicted at 5.7 deg" in done.stdout
     assert json.loads((tmp_path / "h.json").read_text())["predicted_deflections_deg"] == [5.7]
+    report = json.loads((tmp_path / "report.json").read_text())
+    rows = report["model_update"]["holdout"]["rows"]
+    assert report["table_1"] == [] and [(r["deflection_deg"], r["quantity"]) for r in rows] == [
+        (r["deflection_deg"], r["quantity"]) for r in data["rows"]
+    ]
+    md = (tmp_path / "report.md").read_text()
+    assert md.startswith("# a report\n") and "## A model from the bags: held-out check" in md
+    assert md.count("| 5.7 | ") == 4
 
 
 @pytest.mark.timeout(1800)
