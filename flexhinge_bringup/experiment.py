@@ -29,7 +29,6 @@ import shutil
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +36,7 @@ import numpy as np
 
 from flexhinge_bringup.rig_session import RigSession
 from flexhinge_runtime.arguments import OneLineParser, number, print_error, spec_type
+from flexhinge_tuning.bag_frd import IdentRecord, frf_at_each_deflection
 
 DEFLECTIONS_DEG = (0.0, 2.8, 5.7, 8.5)
 TUNE_DEFLECTIONS_DEG = (2.8, 5.7, 8.5)
@@ -44,8 +44,6 @@ RIG_CALIBRATION = "rig"
 ROBUSTNESS_SAMPLES = 200
 """Perturbed plants of the main job's robustness study (the full study: flexhinge-robustness)."""
 """The calibration of the emulated plant the experiment measures on (the thesis' hardware)."""
-#: ident input name -> column of the applied-actuator row (torque, force, v1a, v2a)
-_APPLIED_COLUMN = {"M": 0, "F": 1, "V1a": 2, "V2a": 3}
 _OUTPUTS = ("theta", "z1", "z2", "V1b", "V2b")
 #: Measured-mode identification parameters of the experiment (`flexhinge_ident.params`): the
 #: coherence target over the claimed 10-200 Hz band, swept 10 % beyond it.
@@ -72,20 +70,10 @@ THESIS_FIGURES = {
 }
 
 
-@dataclass
-class IdentRecord:
-    """The decoded series of one identification bag."""
-
-    sensors: dict[int, tuple[float, ...]]
-    applied: dict[int, tuple[float, ...]]
-    definitions: list[dict[str, Any]]
-    faults: set[int] = field(default_factory=set)
-    #: why the plant tripped during the run (the bag's custom data ``plant_fault``), or ""
-    trip_cause: str = ""
-
-
 def read_ident_bag(path: str | Path) -> IdentRecord:
-    """Sensor samples, applied actuator values and chirp definitions of an identification bag.
+    """Sensor samples, applied actuator values, chirp definitions and the trip cause of an
+    identification bag (`flexhinge_tuning.bag_frd.read_ident_bag`, plus the bag's custom data
+    ``plant_fault``).
 
     Parameters
     ----------
@@ -97,76 +85,16 @@ def read_ident_bag(path: str | Path) -> IdentRecord:
     IdentRecord
         Series keyed by plant step.
     """
-    from flexhinge_msgs.msg import ActuatorSample, SensorSample
-
     from flexhinge_ident.bag_reader import BagReader
-    from msg_schemas import topics
-    from msg_schemas.codec import LoopCodec
+    from flexhinge_tuning import bag_frd
 
-    sensor_codec, applied_codec = LoopCodec(SensorSample), LoopCodec(ActuatorSample)
-    record = IdentRecord({}, {}, [])
+    record = bag_frd.read_ident_bag(path)
     reader = BagReader(path)
     try:
-        wanted = [topics.SENSORS.name, topics.APPLIED.name]
-        for message in reader.messages(wanted):
-            if message.topic == topics.SENSORS.name:
-                _, _, step, status, *values = sensor_codec.decode(message.data)
-                record.sensors.setdefault(step, tuple(values))
-                if status & SensorSample.STATUS_FAULT:
-                    record.faults.add(step)
-            else:
-                _, _, step, *values = applied_codec.decode(message.data)
-                record.applied.setdefault(step, tuple(values[:4]))
-        for _, msg in reader.decoded_messages(["/ident/excitation_definition"]):
-            record.definitions.append(json.loads(msg.data))
         record.trip_cause = reader.info().custom_data.get("plant_fault", "")
     finally:
         reader.close()
     return record
-
-
-def frf_at_each_deflection(record: IdentRecord, sample_rate_hz: float) -> dict[float, Any]:
-    """H1 estimates from the applied input to every output, one per chirp in the bag.
-
-    The input is the actuator value the plant applied (controller command + chirp, after
-    saturation) over step ``k``; the response is the sample latched at the end of that step.
-    """
-    from flexhinge_tuning.errors import TuningInputError
-    from flexhinge_tuning.frf import PeriodicExcitation, estimate_frf
-
-    if not record.definitions:
-        raise TuningInputError(
-            "the bag has no /ident/excitation_definition: not an identification bag (no "
-            "excitation to estimate from)"
-        )
-    estimates: dict[float, Any] = {}
-    for definition in record.definitions:
-        start = int(definition["start_step"])
-        n = int(definition["period_samples"]) * int(definition["n_periods"])
-        steps = range(start, start + n)
-        for topic, series, first in (
-            ("/rig/applied", record.applied, start),
-            ("/rig/sensors", record.sensors, start + 1),
-        ):
-            missing = [k for k in range(first, first + n) if k not in series]
-            if missing:
-                raise TuningInputError(
-                    f"the bag lacks {topic} for {len(missing)} of the {n} steps of the chirp at "
-                    f"{definition['deflection_deg']:g} deg (first missing: step {missing[0]})"
-                )
-        column = _APPLIED_COLUMN[definition["input"]]
-        u = np.array([record.applied[k][column] for k in steps])
-        y = np.array([record.sensors[k + 1] for k in steps])
-        excitation = PeriodicExcitation.from_chirp_definition(definition, first_step=start)
-        estimates[float(definition["deflection_deg"])] = estimate_frf(
-            u,
-            y,
-            sample_rate_hz,
-            excitation,
-            input_name=definition["input"],
-            output_names=_OUTPUTS,
-        )
-    return estimates
 
 
 def identify(

@@ -46,6 +46,8 @@ class IdentRecord:
     applied: dict[int, tuple[float, ...]]
     definitions: list[dict[str, Any]]
     faults: set[int] = field(default_factory=set)
+    #: why the plant tripped during the run (the bag's custom data ``plant_fault``), or ""
+    trip_cause: str = ""
 
 
 def ident_bags(paths: Iterable[str | Path]) -> list[Path]:

@@ -73,6 +73,7 @@ def rig_bags(tmp_path_factory) -> list[Path]:
             "plant:max_steps:=0",
         ]
     )
+    session.spin_in_background()  # the identification node needs the graph running
     bags = []
     try:
         for input_name, f0, f1 in CHIRPS:

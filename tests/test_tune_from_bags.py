@@ -36,6 +36,7 @@ def bag_folder(tmp_path_factory) -> Path:
             "plant:max_steps:=0",
         ]
     )
+    session.spin_in_background()  # the identification node needs the graph running
     try:
         for name in ("F", "V1a", "V2a"):
             identify(
