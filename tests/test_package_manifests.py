@@ -21,6 +21,7 @@ PYTHON_KEYS = {
     "python3-scipy": "scipy",
     "python3-yaml": "yaml",
     "python3-matplotlib": "matplotlib",
+    "python3-distributed": "distributed",
 }
 NAME = re.compile(r"^[a-z][a-z0-9_]*$|^python3-[a-z0-9-]+$")
 

@@ -15,6 +15,7 @@
   <exec_depend>flexhinge_control</exec_depend>
   <exec_depend>flexhinge_ident</exec_depend>
   <exec_depend>flexhinge_tuning</exec_depend>
+  <exec_depend>flexhinge_robustness</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
   <export>
