@@ -91,7 +91,7 @@ def check_ros_args(argv: Sequence[str]) -> None:
         ``ros__parameters``.
     """
     for section in _ros_sections(argv):
-        for flag, value in zip(section, [*section[1:], None], strict=True):
+        for flag, value in zip(section, [*section[1:], None], strict=False):  # [] too
             if flag in _PARAM_FLAGS:
                 _check_param_rule(flag, value)
             elif flag in _FILE_FLAGS:

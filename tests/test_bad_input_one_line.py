@@ -100,3 +100,11 @@ def test_split_ros_args_keeps_the_commands_own_name_value_arguments():
         ["replay", "run1", "--remap", "/a:=/b", "--fast"],
         ["-p", "x:=1"],
     )
+
+
+def test_an_empty_ros_args_section_is_no_error():
+    """``node --ros-args`` with nothing after it, as ``node_command(name, [])`` starts a node."""
+    from flexhinge_runtime.ros_args import check_ros_args
+
+    check_ros_args(["damper_a", "--ros-args"])
+    check_ros_args(["damper_a", "--ros-args", "--", "--ros-args", "-p", "x:=1"])
