@@ -5,6 +5,14 @@ one command stamped ``step = k``.  In lockstep mode the plant waits for these an
 also answers a re-sent sample (same ``k``) with the command it already computed, without stepping
 its controller again: a sample or command lost during discovery never stalls or corrupts the loop.
 
+In real-time mode the newest sample is all a node receives (keep-last 1), so a busy node may miss
+samples.  Its discrete controller is designed for the rig's sample rate, so it still steps once per
+rig sample: the missed samples are stepped with the last input it saw (held, as a real-time target
+holds a missed converter read) before the new sample.  Without that, a node that sees every second
+sample runs its filters at half their design rate, which moves their poles and can drive the loop
+unstable.  At most `MAX_CATCH_UP` samples are caught up (a longer gap is a stall; the plant counts
+the late commands either way).
+
 Loop messages travel as raw CDR bytes packed by `msg_schemas.codec` (several times cheaper than
 rclpy's generic serialisation, which dominates the loop otherwise).
 """
@@ -53,6 +61,7 @@ LOOP_SPECS: tuple[ParamSpec, ...] = (
 )
 LOOP_READ_ONLY = ("sample_rate_hz", "time_mode")
 _FAULT = SensorSample.STATUS_FAULT
+MAX_CATCH_UP = 100  # samples (50 ms at 2 kHz)
 
 
 class LoopControllerNode(Node):
@@ -106,9 +115,11 @@ class LoopControllerNode(Node):
             SensorSample, topics.SENSORS.name, self._on_sample, topics.SENSORS.qos(mode), raw=True
         )
         self._last_step = -1
+        self._last_signals: list[float] | None = None
         self._last_command = b""
         self._in_fault = False
         self.samples = 0
+        self.missed_samples = 0
 
     # -- parameters --------------------------------------------------------------------------
 
@@ -157,17 +168,29 @@ class LoopControllerNode(Node):
         if status & _FAULT:
             if not self._in_fault:
                 self._in_fault = True
+                self._last_signals = None  # restart from rest, not from a held pre-fault input
                 self.on_fault()
             command = 0.0
         else:
             self._in_fault = False
+            self._catch_up(step)
             command = self.compute(signals)
+            self._last_signals = signals
         self._last_step = step
         self._last_command = command_bytes = self._command_codec.encode(sec, nanosec, step, command)
         self._publish_command(command_bytes)
         self.samples += 1
         if self.samples % self._state_every == 0:
             self.publish_state(step, sec, nanosec)
+
+    def _catch_up(self, step: int) -> None:
+        """Step the controller over the samples missed before ``step`` with the held input."""
+        missed = step - self._last_step - 1
+        if missed <= 0 or self._last_signals is None:
+            return
+        self.missed_samples += missed
+        for _ in range(min(missed, MAX_CATCH_UP)):
+            self.compute(self._last_signals)
 
 
 __all__ = ["LOOP_SPECS", "LoopControllerNode", "ParameterError"]
