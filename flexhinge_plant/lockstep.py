@@ -3,7 +3,9 @@
 Pure Python, no rclpy: the plant node feeds it commands and wall-clock times and asks whether the
 step may advance.  A channel whose command does not arrive within the timeout is declared lost
 (the watchdog): its actuator is zeroed and the loop goes on without it, until a command for the
-current step arrives from it again.
+current step arrives from it again.  Only the time the plant itself was running counts: a plant
+process starved by its host (its watchdog checks far apart) does not blame the channels whose
+commands wait, unread, in its queue.
 """
 
 from __future__ import annotations
@@ -35,6 +37,10 @@ class LockstepGate:
         Channels the plant waits for (subset of `CHANNELS`).
     timeout_s : float
         Wall-clock time a required channel may be silent at one step before it is declared lost.
+    stall_after_s : float, optional
+        A gap longer than this between two `expire` checks (which the plant runs periodically)
+        means the plant itself was not running; the gap is not counted as silence.  ``None``:
+        every second counts.
 
     Notes
     -----
@@ -45,12 +51,14 @@ class LockstepGate:
 
     required: tuple[str, ...]
     timeout_s: float
+    stall_after_s: float | None = None
     step: int = 0
     values: dict[str, float | tuple[float, ...]] = field(default_factory=dict)
     lost: set[str] = field(default_factory=set)
     armed: set[str] = field(default_factory=set)
     _answered: set[str] = field(default_factory=set)
     _opened_at_s: float = 0.0
+    _checked_at_s: float | None = None
 
     def __post_init__(self) -> None:
         unknown = set(self.required) - set(CHANNELS)
@@ -115,8 +123,19 @@ class LockstepGate:
         """Declare lost every armed channel silent for longer than the timeout at this step.
 
         A channel is armed once it has answered any step: until then the plant waits for it
-        without a timeout (the graph is still coming up).
+        without a timeout (the graph is still coming up).  A gap of more than `stall_after_s`
+        since the previous check is the plant's own stall and is not counted.
         """
+        stall_s = self.stall_after_s
+        if (
+            stall_s is not None
+            and self._checked_at_s is not None
+            and now_s - self._checked_at_s > stall_s
+        ):
+            # the plant was not running in between: that stretch is nobody's silence
+            stalled_s = now_s - max(self._checked_at_s, self._opened_at_s)
+            self._opened_at_s += max(stalled_s, 0.0)
+        self._checked_at_s = now_s
         if now_s - self._opened_at_s < self.timeout_s:
             return []
         events = []

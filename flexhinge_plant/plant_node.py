@@ -67,6 +67,8 @@ COMMAND_TOPICS = {
     "v2a": (topics.VOLTAGE_COMMAND_B, 3),
 }
 _NS_PER_S = 1_000_000_000
+WATCHDOG_PERIOD_S = 0.02  # lockstep: how often the watchdog checks for silent channels
+WATCHDOG_STALL_S = 0.25  # a check this late means the plant itself was starved (not counted)
 _SWITCH_PERIODS = 0.1  # real time: GIL switch interval, in sample periods
 
 
@@ -170,7 +172,7 @@ class PlantNode(Node):
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if mode == "lockstep":
-            self.create_timer(0.02, self._lockstep_watchdog, clock=steady)
+            self.create_timer(WATCHDOG_PERIOD_S, self._lockstep_watchdog, clock=steady)
             self.gate.open_step(0, time.monotonic())
             self._publish_sample()
         else:
@@ -194,7 +196,11 @@ class PlantNode(Node):
     def _apply(self, settings: plant_params.PlantSettings) -> None:
         self.settings = settings
         if self.gate is None:
-            self.gate = LockstepGate(settings.required_commands, settings.command_timeout_s)
+            self.gate = LockstepGate(
+                settings.required_commands,
+                settings.command_timeout_s,
+                stall_after_s=WATCHDOG_STALL_S,
+            )
         else:
             self.gate.require(settings.required_commands)
             self.gate.timeout_s = settings.command_timeout_s

@@ -103,10 +103,22 @@ class ServiceCaller:
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self._node)
 
-    def services(self) -> list[tuple[str, list[str]]]:
-        """Services of the graph with their types (after a moment of discovery)."""
-        time.sleep(min(1.0, self.timeout_s))
-        return sorted(self._node.get_service_names_and_types())
+    def services(self, settle_s: float = 1.0) -> list[tuple[str, list[str]]]:
+        """Services of the graph with their types, once discovery has settled.
+
+        Discovery of a graph's endpoints comes in bursts (slowly on a busy machine), so the list
+        is taken when it has not grown for ``settle_s`` (and at least ``settle_s`` after the
+        start), or at the timeout.
+        """
+        deadline = time.monotonic() + self.timeout_s
+        seen = sorted(self._node.get_service_names_and_types())
+        stable_since = time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - stable_since < settle_s:
+            time.sleep(0.1)
+            now = sorted(self._node.get_service_names_and_types())
+            if now != seen:
+                seen, stable_since = now, time.monotonic()
+        return seen
 
     def type_of(self, service: str) -> str:
         """The type of ``service`` as the graph announces it, waiting up to the timeout."""

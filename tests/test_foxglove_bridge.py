@@ -59,6 +59,15 @@ class Bridge:
     def output(self) -> str:
         return "".join(self.lines)
 
+    def wait_for_output(self, text: str, timeout_s: float = 10.0) -> bool:
+        """Whether ``text`` shows in the output within ``timeout_s`` (it is read in a thread)."""
+        deadline = time.monotonic() + timeout_s
+        while text not in self.output:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.05)
+        return True
+
     def port(self, timeout_s: float = 60.0) -> int:
         deadline = time.monotonic() + timeout_s
         while self._port is None:
@@ -174,7 +183,7 @@ def test_every_rig_topic_and_the_reset_service_are_advertised(rig, bridge):
     assert service["type"] == "std_srvs/srv/Trigger"
     assert service["response"]["schema"].startswith("bool success")
     assert (answer.success, answer.message) == (True, "no fault")
-    assert "viewer called /plant/reset_fault" in bridge.output
+    assert bridge.wait_for_output("viewer called /plant/reset_fault"), bridge.output
 
 
 def test_zeta_c_set_from_the_viewer_reaches_the_damper_and_a_bad_value_changes_nothing(rig, bridge):

@@ -199,14 +199,25 @@ def test_describe_shows_ranges_and_read_only(damper: Client) -> None:
 
 
 def _follows_clock(client: Client) -> bool:
-    """Whether the damper subscribes to /clock (rclpy's time source does only with sim time)."""
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        names = client.node.get_subscriber_names_and_types_by_node("damper_a", "/")
-        if any(topic == "/clock" for topic, _ in names):
-            return True
+    """Whether the damper subscribes to /clock (rclpy's time source does only with sim time).
+
+    Its subscriptions are looked up once the graph knows the node and its loop subscription
+    (discovery of a node's name and endpoints lags behind its services on a busy machine).
+    """
+    deadline = time.monotonic() + 30.0
+    topics_seen: set[str] = set()
+    while time.monotonic() < deadline and "/rig/sensors" not in topics_seen:
+        if "damper_a" in client.node.get_node_names():
+            names = client.node.get_subscriber_names_and_types_by_node("damper_a", "/")
+            topics_seen = {topic for topic, _ in names}
         time.sleep(0.1)
-    return False
+    assert "/rig/sensors" in topics_seen, "damper_a's subscriptions were not discovered"
+    settle = time.monotonic() + 2.0  # the rest of its endpoints arrive within this
+    while time.monotonic() < settle and "/clock" not in topics_seen:
+        names = client.node.get_subscriber_names_and_types_by_node("damper_a", "/")
+        topics_seen = {topic for topic, _ in names}
+        time.sleep(0.1)
+    return "/clock" in topics_seen
 
 
 def test_lockstep_follows_clock_without_a_params_file(damper: Client) -> None:

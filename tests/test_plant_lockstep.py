@@ -38,6 +38,30 @@ def test_the_watchdog_zeroes_an_armed_silent_channel_and_readmits_it():
     assert back is not None and not back.lost and gate.value("v1a") == 4.0
 
 
+def test_a_stall_of_the_plant_itself_is_nobodys_silence():
+    """Commands queued while the plant was starved are read after its watchdog check: the
+    stretch between two checks far apart does not count towards a channel's timeout."""
+    gate = LockstepGate(("torque", "force"), timeout_s=1.0, stall_after_s=0.25)
+    gate.open_step(0, now_s=0.0)
+    gate.record("torque", 0, 1.0)
+    gate.record("force", 0, 2.0)
+    gate.open_step(1, now_s=0.0)
+    gate.record("torque", 1, 1.0)
+    checks = [0.02 * i for i in range(1, 26)]  # force silent for 0.5 s, checked every 20 ms
+    assert all(gate.expire(t) == [] for t in checks)
+    assert gate.expire(1.7) == []  # the plant slept 1.2 s: 0.5 s of silence counted so far
+    assert all(gate.expire(1.7 + 0.02 * i) == [] for i in range(1, 25))  # 0.98 s counted
+    (event,) = gate.expire(1.7 + 0.02 * 26)  # 1.02 s of the plant's own running time
+    assert (event.channel, event.lost, event.step) == ("force", True, 1)
+    # without stall detection the same sequence declares force lost right after the stall
+    plain = LockstepGate(("torque", "force"), timeout_s=1.0)
+    plain.open_step(0, 0.0)
+    plain.record("force", 0, 2.0)
+    plain.open_step(1, 0.0)
+    assert all(plain.expire(t) == [] for t in checks)
+    assert [e.channel for e in plain.expire(1.7)] == ["force"]
+
+
 def test_bad_gate_settings_are_rejected_by_name():
     with pytest.raises(ValueError, match="required_commands"):
         LockstepGate(("torque", "thrust"), timeout_s=1.0)

@@ -61,9 +61,11 @@ class TruthObserver:
         return np.degrees(rows[:, 1])
 
     def close(self) -> None:
+        """Stop listening and leave the graph (a node not destroyed stays discoverable)."""
         self.executor.shutdown(timeout_sec=5)
-        rclpy.try_shutdown(context=self.context)
         self.thread.join(timeout=5)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
 
 
 def test_multiprocess_bring_up_holds_deflections_and_stops_cleanly():
