@@ -103,12 +103,14 @@ class ServiceCaller:
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self._node)
 
-    def services(self, settle_s: float = 1.0) -> list[tuple[str, list[str]]]:
+    def services(self, settle_s: float = 3.5) -> list[tuple[str, list[str]]]:
         """Services of the graph with their types, once discovery has settled.
 
-        Discovery of a graph's endpoints comes in bursts (slowly on a busy machine), so the list
-        is taken when it has not grown for ``settle_s`` (and at least ``settle_s`` after the
-        start), or at the timeout.
+        Discovery of a graph's endpoints comes in bursts; an announcement lost on a busy
+        machine is repaired at the reliable writers' heartbeat period (3 s by default in Fast
+        DDS).  The list is taken when it has not changed for ``settle_s`` (a heartbeat and a
+        margin), or at the timeout; with a 1 s window a service announced last
+        (``/plant/reset_fault``) was missing from about one listing in a full test run.
         """
         deadline = time.monotonic() + self.timeout_s
         seen = sorted(self._node.get_service_names_and_types())

@@ -159,11 +159,13 @@ def test_four_deflection_run_in_lockstep_completes_unattended_with_a_complete_ba
     steps = sorted(series["/rig/sensors"])
     assert steps == list(range(steps[0], steps[-1] + 1))  # every sample, no gap
     # /clock is recorded too: every 10th step (clock_publish_every) of the recorded span.  The
-    # plant publishes the /clock of step k just before sample k and the recording starts with a
-    # sample, so the /clock of the first recorded step may or may not precede the start.
+    # plant publishes the /clock of step k just before sample k, and the recording starts and
+    # stops with a sample: the /clock of the first recorded step may or may not precede the
+    # start, and that of the step after the last may or may not precede the stop.
     clock_steps = [k for k in steps[1:] if k % 10 == 0]
     first_too = int(steps[0] % 10 == 0)
-    allowed = (len(clock_steps), len(clock_steps) + first_too)
+    next_too = int((steps[-1] + 1) % 10 == 0)
+    allowed = tuple(range(len(clock_steps), len(clock_steps) + first_too + next_too + 1))
     assert data["counts"].get("/clock") in allowed, (data["counts"], allowed)
     in_chirp = set()
     peaks: list[float] = []
