@@ -16,6 +16,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from flexhinge_control.resonant import TUNABLE_LAWS
 from flexhinge_runtime.arguments import OneLineParser, number
 from flexhinge_tuning.closed_loop import LOOPS
 from flexhinge_tuning.errors import TuningInputError
@@ -45,7 +46,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="tune on measured data: identification bags (one per excited input F, V1a, V2a) "
         "or folders of them; RFC needs --gm",
     )
-    ap.add_argument("--law", nargs="+", choices=("ppf", "rfc"), default=["ppf", "rfc"])
+    ap.add_argument("--law", nargs="+", choices=TUNABLE_LAWS, default=["ppf", "rfc"])
     ap.add_argument(
         "--deflections",
         nargs="+",

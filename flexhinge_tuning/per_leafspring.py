@@ -56,6 +56,10 @@ from flexhinge_tuning.plant_props import (
 )
 from flexhinge_tuning.sources import as_source
 
+#: laws the six-parameter search tunes; the roll-off corner of ``rfc_lp`` is not threaded
+#: through the per-leafspring loops yet, so it is refused by name rather than mis-tuned
+PER_LEAFSPRING_LAWS: tuple[str, ...] = tuple(law for law in TUNABLE_LAWS if law != "rfc_lp")
+
 __all__ = [
     "PARAMETER_NAMES",
     "PairEvaluation",
@@ -601,7 +605,7 @@ def tune_per_leafspring(
     PerLeafspringResult
     """
     t0 = time.perf_counter()
-    check_law(law, TUNABLE_LAWS, TuningInputError)
+    check_law(law, PER_LEAFSPRING_LAWS, TuningInputError)
     if grid_n < 2:
         raise TuningInputError(f"grid_n must be >= 2, got {grid_n}")
     if not 0 <= ms_min < 1:

@@ -198,6 +198,7 @@ def crosscheck_result(result: TuningResult, *, n_freq: int = 2000) -> list[dict[
     frequency-domain integration; ``1/Ms`` of the leafspring-A loop by the batch route and by
     ``control.stability_margins`` (FRD, returnall, min) and a direct ``min |1 + L|``.
     """
+    from flexhinge_control.resonant import to_absolute
     from flexhinge_tuning.verification.crosscheck import h2_frequency_integral, python_control_point
 
     if result.source_kind != "model" or result.source is None:
@@ -208,6 +209,12 @@ def crosscheck_result(result: TuningResult, *, n_freq: int = 2000) -> list[dict[
     for e in result.evaluations:
         deg = e.deflection_deg
         wc = 2 * math.pi * e.omega_c_hz
+        wl = None
+        if e.lp_ratio is not None:  # the roll-off corner, normalised like omega_c
+            lp_hz = to_absolute(
+                1.0, 0.0, 1.0, gm=1.0, omega_par_hz=e.omega_par_hz, lp_ratio=e.lp_ratio
+            )[3]
+            wl = 2 * math.pi * lp_hz
         pc = python_control_point(
             src.model.state_space(deg),
             result.law,
@@ -215,13 +222,19 @@ def crosscheck_result(result: TuningResult, *, n_freq: int = 2000) -> list[dict[
             e.zeta,
             wc,
             freq_hz=np.unique(np.concatenate([f_grid, [e.inv_ms_hz["a"]]])),
+            omega_lp=wl,
         )
         a, _b, _c, _d, _ok = closed_loop_batch(
-            src.sub_plant(deg), result.law, np.array([e.gain]), np.array([e.zeta]), np.array([wc])
+            src.sub_plant(deg),
+            result.law,
+            np.array([e.gain]),
+            np.array([e.zeta]),
+            np.array([wc]),
+            omega_lp=wl,
         )
         poles = np.linalg.eigvals(a[0])
 
-        def resp(w: np.ndarray, deg=deg, e=e, wc=wc) -> np.ndarray:
+        def resp(w: np.ndarray, deg=deg, e=e, wc=wc, wl=wl) -> np.ndarray:
             from flexhinge_tuning.closed_loop import closed_loop_f_z1
 
             f = w / (2 * math.pi)
@@ -232,6 +245,7 @@ def crosscheck_result(result: TuningResult, *, n_freq: int = 2000) -> list[dict[
                 np.array([e.gain]),
                 np.array([e.zeta]),
                 np.array([wc]),
+                omega_lp=wl,
             )[0]
 
         h2_int = h2_frequency_integral(resp, poles) if e.stable else math.inf
@@ -332,7 +346,7 @@ def _plot_sensitivity(path: Path, r: TuningResult, s: DeflectionSearch) -> None:
     # thesis layout: (a) frequency-damping, (b) damping-gain, (c) 3-D, (d) frequency-gain
     planes = [(2, 1, "a"), (1, 0, "b"), (2, 0, "d")]
     positions = {"a": 1, "b": 2, "c": 3, "d": 4}
-    thesis_pt = TABLE_1[r.law]
+    thesis_pt = TABLE_1.get(r.law)  # none for a law the thesis did not tune (rfc_lp)
     mesh = None
     for xi, yi, tag in planes:
         ax = fig.add_subplot(2, 2, positions[tag])
@@ -356,9 +370,16 @@ def _plot_sensitivity(path: Path, r: TuningResult, s: DeflectionSearch) -> None:
         ax.scatter(axes[xi][xx], axes[yi][yy], s=10, c="red", label="optimal region (<2 %)")
         ax.plot(s.minimiser[xi], s.minimiser[yi], "k*", ms=12, label="minimiser")
         ax.plot(r.optimum[xi], r.optimum[yi], "wX", ms=9, mec="k", label="tuned (mean)")
-        ax.plot(
-            thesis_pt[xi], thesis_pt[yi], "D", color="cyan", mec="k", ms=7, label="thesis Table 1"
-        )
+        if thesis_pt is not None:
+            ax.plot(
+                thesis_pt[xi],
+                thesis_pt[yi],
+                "D",
+                color="cyan",
+                mec="k",
+                ms=7,
+                label="thesis Table 1",
+            )
         ax.set_xlabel(names[xi])
         ax.set_ylabel(names[yi])
         ax.set_title(f"({tag}) best over {names[hidden]}")
@@ -400,17 +421,17 @@ def _plot_sensitivity(path: Path, r: TuningResult, s: DeflectionSearch) -> None:
 def _plot_bode(path: Path, by_law: Mapping[str, TuningResult], deg: float) -> None:
     any_r = next(iter(by_law.values()))
     src = any_r.source
-    fpar = src.properties(deg, any_r.law).omega_par_hz
+    fpar = src.properties(deg, any_r.law, lp_ratio=any_r.lp_ratio).omega_par_hz
     fig = Figure(figsize=(12, 4.5))
     for k, (lo, hi) in enumerate(((0.3, 500.0), (0.6 * fpar, 1.6 * fpar))):
         ax = fig.add_subplot(1, 2, k + 1)
         f = np.geomspace(lo, hi, 4000)
         f0, h0 = closed_loop_response(src, None, None, deg, f)
         ax.semilogx(f0, 20 * np.log10(np.abs(h0)), "k", label="open loop")
-        for law, color in (("ppf", "tab:blue"), ("rfc", "tab:red")):
+        for law, color in (("ppf", "tab:blue"), ("rfc", "tab:red"), ("rfc_lp", "tab:green")):
             if law in by_law:
                 r = by_law[law]
-                fr, hr = closed_loop_response(r.source, law, r.optimum, deg, f)
+                fr, hr = closed_loop_response(r.source, law, r.optimum, deg, f, lp_ratio=r.lp_ratio)
                 ax.semilogx(
                     fr,
                     20 * np.log10(np.abs(hr)),
@@ -427,7 +448,7 @@ def _plot_bode(path: Path, by_law: Mapping[str, TuningResult], deg: float) -> No
 
 def _plot_variations(path: Path, r: TuningResult, deg: float) -> None:
     src = r.source
-    fpar = src.properties(deg, r.law).omega_par_hz
+    fpar = src.properties(deg, r.law, lp_ratio=r.lp_ratio).omega_par_hz
     f = np.geomspace(0.6 * fpar, 1.6 * fpar, 3000) if r.source_kind == "model" else None
     fig = Figure(figsize=(12, 4.5))
     groups = (("frequency", "thesis figure 16"), ("gain/damping", "thesis figure 17"))
@@ -435,11 +456,12 @@ def _plot_variations(path: Path, r: TuningResult, deg: float) -> None:
         ax = fig.add_subplot(1, 2, k + 1)
         f0, h0 = closed_loop_response(src, None, None, deg, f)
         ax.semilogx(f0, 20 * np.log10(np.abs(h0)), "k:", label="open loop")
-        fo, ho = closed_loop_response(src, r.law, r.optimum, deg, f)
+        fo, ho = closed_loop_response(src, r.law, r.optimum, deg, f, lp_ratio=r.lp_ratio)
         ax.semilogx(fo, 20 * np.log10(np.abs(ho)), "k", lw=2, label="tuned")
-        fo, ho = closed_loop_response(src, r.law, TABLE_1[r.law], deg, f)
-        ax.semilogx(fo, 20 * np.log10(np.abs(ho)), "k--", label="thesis Table 1")
-        for label, params in TABLE_4[r.law]:
+        if r.law in TABLE_1:
+            fo, ho = closed_loop_response(src, r.law, TABLE_1[r.law], deg, f)
+            ax.semilogx(fo, 20 * np.log10(np.abs(ho)), "k--", label="thesis Table 1")
+        for label, params in TABLE_4.get(r.law, ()):
             if label.startswith(word):
                 fv, hv = closed_loop_response(src, r.law, params, deg, f)
                 ax.semilogx(fv, 20 * np.log10(np.abs(hv)), label=f"{label} {params}")
@@ -589,7 +611,7 @@ def _table_1_entry(r: TuningResult) -> dict[str, Any]:
         "ms_min": r.ms_min,
         "ms_loop": r.ms_loop,
         "optimum": list(r.optimum),
-        "thesis": list(TABLE_1[r.law]),
+        "thesis": list(TABLE_1[r.law]) if r.law in TABLE_1 else None,
         "basis": _bases(
             "table_1", r.law, dict.fromkeys(("gain_ratio", "zeta_c", "freq_ratio")), r.source_name
         ),
@@ -606,10 +628,14 @@ def _table_2_rows(r: TuningResult) -> list[dict[str, Any]]:
     for e in r.evaluations:
         deg = e.deflection_deg
         th = TABLE_2.get(r.law, {}).get(round(deg, 1)) if r.source_kind == "model" else None
-        try:
-            et = evaluate(r.source, r.law, TABLE_1[r.law], deg, ms_loop=r.ms_loop, ms_min=r.ms_min)
-        except TuningInputError:
-            et = None
+        et = None
+        if r.law in TABLE_1:
+            try:
+                et = evaluate(
+                    r.source, r.law, TABLE_1[r.law], deg, ms_loop=r.ms_loop, ms_min=r.ms_min
+                )
+            except TuningInputError:
+                et = None
         rows.append(
             {
                 "law": r.law,
@@ -642,7 +668,7 @@ def _table_2_rows(r: TuningResult) -> list[dict[str, Any]]:
 
 def _table_4_rows(r: TuningResult) -> list[dict[str, Any]]:
     rows = []
-    for label, params in TABLE_4[r.law]:
+    for label, params in TABLE_4.get(r.law, ()):
         for s in r.searches:
             try:
                 ev = evaluate(
@@ -762,9 +788,10 @@ def _md_table_1(c: ReportContent) -> list[str]:
             [
                 entry["law"].upper(),
                 entry["source"],
-                f"{opt[0]:.3f} ({th[0]:.2f})",
-                f"{opt[1]:.3f} ({th[1]:.2f})",
-                f"{opt[2]:.3f} ({th[2]:.2f})",
+                *(
+                    f"{o:.3f} ({t:.2f})" if th else f"{o:.3f} (not in the thesis)"
+                    for o, t in zip(opt, th or opt, strict=True)
+                ),
                 mins,
                 f"{'x'.join(str(v) for v in entry['grid']['n'])}, "
                 f"1/Ms>={entry['ms_min']:g} on '{entry['ms_loop']}'",

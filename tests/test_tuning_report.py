@@ -211,3 +211,24 @@ def test_table_5_names_the_trip_cause_next_to_unstable(small, tmp_path) -> None:
     assert row["stable"] is False and row["trip_cause"] == "V1b ADC over range"
     md = (tmp_path / "report.md").read_text()
     assert "UNSTABLE (rig tripped: V1b ADC over range)" in md
+
+
+def test_a_rolled_off_rfc_reports_without_thesis_rows_and_cross_checks(src, tmp_path) -> None:
+    """``rfc_lp`` (not in the thesis) gets Tables 1 and 2 without thesis figures; its optimum is
+    re-evaluated by python-control with the Butterworth roll-off written out independently."""
+    result = tune(src, "rfc_lp", (2.8, 8.5), Grid(n=5))
+    write_report(tmp_path, [result], plots=True)
+    report = json.loads((tmp_path / "report.json").read_text())
+    (entry,) = report["table_1"]
+    assert entry["law"] == "rfc_lp" and entry["thesis"] is None
+    assert all(row["thesis"] is None for row in report["table_2"])
+    assert not report["table_4"]
+    md = (tmp_path / "report.md").read_text()
+    assert md.count("(not in the thesis)") == 3
+    checks = {c["deflection_deg"]: c for c in report["crosschecks"]["rfc_lp_model"]}
+    assert set(checks) == {2.8, 8.5}
+    for e in result.evaluations:
+        c = checks[e.deflection_deg]
+        assert c["stable_batch"] is c["stable_python_control"] is True
+        assert c["h2_python_control_lyap_balanced"] == pytest.approx(e.h2, rel=1e-6)
+        assert c["inv_ms_stability_margins"] == pytest.approx(e.inv_ms["a"], rel=1e-3)

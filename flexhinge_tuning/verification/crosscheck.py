@@ -41,14 +41,22 @@ __all__ = [
 ]
 
 
-def law_tf(law: str, gain: float, zeta: float, wc: float) -> ct.TransferFunction:
-    """Unsigned law as a python-control transfer function (``wc`` in rad/s).
+def law_tf(
+    law: str, gain: float, zeta: float, wc: float, omega_lp: float | None = None
+) -> ct.TransferFunction:
+    """Unsigned law as a python-control transfer function (``wc``, ``omega_lp`` in rad/s).
 
-    The independent cross-check formulation of thesis eqs. 1 and 2 (see the module docstring);
+    The independent cross-check formulation of thesis eqs. 1 and 2 and of the roll-off of
+    ``rfc_lp`` (a second-order Butterworth low-pass at ``omega_lp``; see the module docstring);
     the damper and the tuner use :mod:`flexhinge_control.resonant`.
     """
     num = [gain * wc**2] if law == "ppf" else [gain, 0.0, 0.0]
-    return ct.tf(num, [1.0, 2 * zeta * wc, wc**2])
+    tf = ct.tf(num, [1.0, 2 * zeta * wc, wc**2])
+    if law == "rfc_lp":
+        if omega_lp is None:
+            raise ValueError("law 'rfc_lp' needs omega_lp")
+        tf = tf * ct.tf([omega_lp**2], [1.0, math.sqrt(2.0) * omega_lp, omega_lp**2])
+    return tf
 
 
 def damper_block(c: ct.LTI) -> ct.StateSpace:
@@ -68,11 +76,16 @@ def damper_block(c: ct.LTI) -> ct.StateSpace:
 
 
 def python_control_closed_loop(
-    plant: ct.StateSpace, law: str, gain: float, zeta: float, wc: float
+    plant: ct.StateSpace,
+    law: str,
+    gain: float,
+    zeta: float,
+    wc: float,
+    omega_lp: float | None = None,
 ) -> ct.StateSpace:
     """F -> z1 with both dampers closed, by ``control.feedback`` (positive for PPF)."""
     sign = int(FEEDBACK_SIGN[law])
-    cl = ct.feedback(plant, damper_block(law_tf(law, gain, zeta, wc)), sign=sign)
+    cl = ct.feedback(plant, damper_block(law_tf(law, gain, zeta, wc, omega_lp)), sign=sign)
     return ct.ss(cl.A, cl.B[:, [1]], cl.C[[1], :], cl.D[[1], [1]])
 
 
@@ -85,6 +98,7 @@ def python_control_point(
     *,
     freq_hz: np.ndarray | None = None,
     with_norm: bool = True,
+    omega_lp: float | None = None,
 ) -> dict[str, Any]:
     """Evaluate one point the straightforward python-control way.
 
@@ -98,6 +112,8 @@ def python_control_point(
         Grid for the leafspring-A loop's FRD (default 1 Hz - 200 kHz, 20,000 log points).
     with_norm : bool
         Also call ``control.norm(sys, 2)``.
+    omega_lp : float, optional
+        Roll-off corner of ``rfc_lp`` (rad/s; required for it, ignored by the others).
 
     Returns
     -------
@@ -105,7 +121,7 @@ def python_control_point(
         ``stable``, ``max_pole_real``, ``h2_norm`` (python-control), ``h2_lyap_balanced``,
         ``h2_lyap_raw``, ``sm_stability_margins`` (min of returnall), ``sm_direct``.
     """
-    sys = python_control_closed_loop(plant, law, gain, zeta, wc)
+    sys = python_control_closed_loop(plant, law, gain, zeta, wc, omega_lp)
     poles = ct.poles(sys)
     max_re = float(np.max(poles.real))
     out: dict[str, Any] = {"stable": max_re < 0, "max_pole_real": max_re}
@@ -126,7 +142,8 @@ def python_control_point(
     f = np.geomspace(1.0, 2e5, 20_000) if freq_hz is None else np.asarray(freq_hz, float)
     w = 2 * np.pi * f
     sign = FEEDBACK_SIGN[law]
-    loop = -sign * law_tf(law, gain, zeta, wc) * plant[3, 2]  # L in negative-feedback form
+    # L in negative-feedback form
+    loop = -sign * law_tf(law, gain, zeta, wc, omega_lp) * plant[3, 2]
     data = ct.frequency_response(loop, w).complex.ravel()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
