@@ -155,7 +155,9 @@ def frf_at_each_deflection(record: IdentRecord, sample_rate_hz: float) -> dict[f
 
 
 def frd_from_bags(
-    paths: Sequence[str | Path], inputs: Sequence[str] = TUNING_INPUTS
+    paths: Sequence[str | Path],
+    inputs: Sequence[str] = TUNING_INPUTS,
+    deflections_deg: Sequence[float] | None = None,
 ) -> dict[float, FrfEstimate]:
     """Per deflection, one multi-input FRF estimate joined from identification bags.
 
@@ -165,6 +167,8 @@ def frd_from_bags(
         Bag folders, or folders of bags (e.g. one bag per excited input F, V1a, V2a).
     inputs : sequence of str
         Inputs every deflection needs (default F, V1a, V2a: what tuning the dampers needs).
+    deflections_deg : sequence of float, optional
+        Only these of the bags' deflections (default: every one they hold).
 
     Returns
     -------
@@ -194,8 +198,11 @@ def frd_from_bags(
                     f"{bag}: a second identification of {excited} at {deg:g} deg"
                 )
             per_input[excited] = estimate
+    wanted = None if deflections_deg is None else {float(d) for d in deflections_deg}
     return {
-        deg: _joined(deg, per_input, inputs) for deg, per_input in sorted(by_deflection.items())
+        deg: _joined(deg, per_input, inputs)
+        for deg, per_input in sorted(by_deflection.items())
+        if wanted is None or deg in wanted
     }
 
 

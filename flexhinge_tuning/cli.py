@@ -113,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.bags and (args.frd or args.model != "model"):
             raise TuningInputError("--bags tunes on measured data: give neither --frd nor --model")
         if args.bags:
-            source, bag_deflections = bag_source(args.bags, args.gm)
+            source, bag_deflections = bag_source(args.bags, args.gm, args.deflections)
             if args.deflections is None:
                 deflections = [d for d in DEFLECTIONS_DEG if d in bag_deflections]
                 deflections = deflections or bag_deflections
@@ -170,12 +170,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def bag_source(paths: Sequence[str], gm: float | None) -> tuple[Any, list[float]]:
-    """An `FrdSource` of the FRFs measured in identification bags, and its deflections."""
+def bag_source(
+    paths: Sequence[str], gm: float | None, deflections_deg: Sequence[float] | None = None
+) -> tuple[Any, list[float]]:
+    """An `FrdSource` of the FRFs measured in identification bags (at ``deflections_deg``, or
+    every deflection they hold), and its deflections."""
     from flexhinge_tuning.bag_frd import frd_from_bags
     from flexhinge_tuning.tuning import FrdSource
 
-    data = frd_from_bags(paths)
+    data = frd_from_bags(paths, deflections_deg=deflections_deg)
     return FrdSource(data, name="bags", gm=gm), sorted(data)
 
 

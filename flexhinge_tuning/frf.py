@@ -437,6 +437,25 @@ def estimate_frf(
     return FrfEstimate(frd, coh[:, None, :], f, n_avg, method)
 
 
+def _line_keys(freq_hz: np.ndarray) -> np.ndarray:
+    """Frequencies rounded to 1 uHz, to compare the lines of two estimates exactly."""
+    return np.round(np.asarray(freq_hz, dtype=float) * 1e6).astype(np.int64)
+
+
+def _common_lines(grids: Sequence[np.ndarray]) -> np.ndarray:
+    """The frequency lines every grid has (ascending); raise if they share fewer than two."""
+    common = _line_keys(grids[0])
+    for grid in grids[1:]:
+        common = np.intersect1d(common, _line_keys(grid))
+    if common.size < 2:
+        raise TuningInputError(
+            "estimates share no frequency lines: use the same period (or segment) length "
+            "for every input"
+        )
+    first = np.asarray(grids[0], dtype=float)
+    return first[np.isin(_line_keys(first), common)]
+
+
 def assemble_frd(
     estimates: Sequence[FrfEstimate] | Mapping[str, FrfEstimate],
     *,
@@ -449,7 +468,9 @@ def assemble_frd(
     Parameters
     ----------
     estimates : sequence or mapping of FrfEstimate
-        One estimate per excited input, on the same frequencies and with the same outputs.
+        One estimate per excited input, with the same outputs.  Chirps of one period length
+        put their estimates on the same frequency lines; where their bands differ (an F chirp
+        to 200 Hz, a V1a chirp to 950 Hz) the joined FRD keeps the lines every estimate has.
     inputs : sequence of str
         Column order (default ``M, F, V1a, V2a``).
     require_all : bool
@@ -475,24 +496,19 @@ def assemble_frd(
             f"the full {len(OUTPUT_NAMES)}x{len(inputs)} response needs one identification per "
             f"input ({', '.join(inputs)}); missing: {', '.join(missing)}"
         )
-    ref = ests[0]
-    f = ref.freq_hz
-    outs = ref.output_names
+    outs = ests[0].output_names
     for e in ests[1:]:
         if e.output_names != outs:
             raise TuningInputError(f"estimates have different outputs: {outs} vs {e.output_names}")
-        if e.freq_hz.shape != f.shape or not np.allclose(e.freq_hz, f, rtol=1e-9, atol=0):
-            raise TuningInputError(
-                "estimates are on different frequencies: use the same "
-                "period (or segment) length and band for every input"
-            )
+    f = _common_lines([e.freq_hz for e in ests])
     data = np.full((len(outs), len(inputs), f.size), np.nan + 0j)
     coh = np.full((len(outs), len(inputs), f.size), np.nan)
     for j, name_i in enumerate(inputs):
         if name_i in by_input:
             e, k = by_input[name_i]
-            data[:, j] = np.asarray(e.frd.frdata)[:, k]
-            coh[:, j] = e.coherence[:, k]
+            keep = np.isin(_line_keys(e.freq_hz), _line_keys(f))
+            data[:, j] = np.asarray(e.frd.frdata)[:, k][:, keep]
+            coh[:, j] = e.coherence[:, k][:, keep]
     frd = control.frd(data, 2 * math.pi * f, inputs=list(inputs), outputs=list(outs), name=name)
     n_avg = min(e.n_averages for e in ests)
     methods = {e.method for e in ests}

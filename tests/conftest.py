@@ -17,3 +17,15 @@ _prefix = sys.prefix
 _ament = os.environ.get("AMENT_PREFIX_PATH", "")
 if _prefix not in _ament.split(os.pathsep):
     os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(p for p in (_prefix, _ament) if p)
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def rig_bags(tmp_path_factory) -> list:
+    """Open-loop identification bags of the emulated rig (F, V1a, V2a at 0, 5.7 and 8.5 deg),
+    recorded once per session (`rig_bags.record_rig_bags`)."""
+    from rig_bags import record_rig_bags
+
+    return record_rig_bags(tmp_path_factory.mktemp("rig_bags"))

@@ -8,81 +8,14 @@ import json
 import math
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from rig_bags import DEFLECTIONS_DEG
 
-#: chirps as short as still give a fit within the tolerances here: the 0.5 %-damped modes need
-#: ~3 s of dropped periods to reach their periodic steady state (0.5 s periods and 2 s dropped
-#: put the 5.7 deg peak 1.6 dB off)
-CHIRPS = (("F", 10.0, 200.0), ("V1a", 10.0, 950.0), ("V2a", 10.0, 950.0))
-DEFLECTIONS_DEG = (0.0, 5.7, 8.5)
 PPF_POINT = (0.51, 0.12, 1.30)
 RFC_POINT = (0.67, 0.09, 1.25)
-
-
-def _identify(session, name: str, bag: Path, input_name: str, f0: float, f1: float) -> None:
-    from rclpy.parameter import Parameter
-
-    from flexhinge_ident.ident_node import IdentNode
-
-    overrides = [
-        Parameter("input", value=input_name),
-        Parameter("loop", value="partially_open"),
-        Parameter("deflections_deg", value=",".join(f"{d:g}" for d in DEFLECTIONS_DEG)),
-        Parameter("period_s", value=1.0),
-        Parameter("n_periods", value=5),
-        Parameter("drop_periods", value=3),
-        Parameter("f0_hz", value=f0),
-        Parameter("f1_hz", value=f1),
-        Parameter("settle_s", value=0.5),
-        Parameter("settle_tolerance_deg", value=0.05),
-        Parameter("output", value=str(bag)),
-        Parameter("exit_when_done", value=False),
-        Parameter("progress_period_s", value=60.0),
-    ]
-    ident = IdentNode(session.context, node_name=name, parameter_overrides=overrides)
-    session.add(ident)
-    started = time.monotonic()
-    try:
-        while ident.state not in ("done", "failed"):
-            assert time.monotonic() - started < 1200, f"identification {name} did not finish"
-            time.sleep(0.05)
-        assert ident.state == "done", ident.failure
-    finally:
-        session.retire(ident)
-
-
-@pytest.fixture(scope="session")
-def rig_bags(tmp_path_factory) -> list[Path]:
-    """Open-loop identification bags of the emulated rig (one per excited input)."""
-    from flexhinge_bringup.experiment import RigSession
-
-    out = tmp_path_factory.mktemp("fit_bags")
-    session = RigSession(
-        [
-            "-p",
-            "plant:model:=rig",
-            "-p",
-            "nominal_holder:calibration:=rig",
-            "-p",
-            "shaker_holder:calibration:=rig",
-            "-p",
-            "plant:max_steps:=0",
-        ]
-    )
-    session.spin_in_background()  # the identification node needs the graph running
-    bags = []
-    try:
-        for input_name, f0, f1 in CHIRPS:
-            bag = out / f"open_{input_name}"
-            _identify(session, f"ident_fit_{input_name.lower()}", bag, input_name, f0, f1)
-            bags.append(bag)
-    finally:
-        session.close()
-    return bags
 
 
 def _run_fit(*args: str) -> subprocess.CompletedProcess:

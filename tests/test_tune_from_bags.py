@@ -1,8 +1,9 @@
 """``flexhinge-tune --bags``: the thesis' tuning on FRFs measured in identification bags.
 
-Three identifications (F, V1a, V2a at 8.5 deg) are recorded on the emulated rig ('rig'
-calibration) by the identification node; the command then tunes PPF on those bags alone.  The
-parasitic frequency it finds in the measured data is checked against the rig model's own.
+Three identifications (F, V1a and V2a at 0, 5.7 and 8.5 deg, the session's ``rig_bags``) are
+recorded on the emulated rig ('rig' calibration) by the identification node; the command then
+tunes PPF at 8.5 deg on those bags alone.  The parasitic frequency it finds in the measured data
+is checked against the rig model's own.
 """
 
 from __future__ import annotations
@@ -15,45 +16,15 @@ from pathlib import Path
 
 import pytest
 
-from flexhinge_bringup.experiment import RigSession, identify
 from flexhinge_plant.plant_model import load_model
 
 DEG = 8.5
 
 
 @pytest.fixture(scope="module")
-def bag_folder(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("bags")
-    session = RigSession(
-        [
-            "-p",
-            "plant:model:=rig",
-            "-p",
-            "nominal_holder:calibration:=rig",
-            "-p",
-            "shaker_holder:calibration:=rig",
-            "-p",
-            "plant:max_steps:=0",
-        ]
-    )
-    session.spin_in_background()  # the identification node needs the graph running
-    try:
-        for name in ("F", "V1a", "V2a"):
-            identify(
-                session,
-                f"ident_{name.lower()}",
-                folder / f"ident_{name}",
-                input_name=name,
-                deflections=(DEG,),
-                loop="partially_open",
-                period_s=1.0,
-                n_periods=3,
-                settle_s=1.0,
-                log=lambda text: None,
-            )
-    finally:
-        session.close()
-    return folder
+def bag_folder(rig_bags: list[Path]) -> Path:
+    """The folder of the session's open-loop bags of the emulated rig (conftest ``rig_bags``)."""
+    return rig_bags[0].parent
 
 
 def _tune(*args: str) -> subprocess.CompletedProcess:
@@ -68,7 +39,17 @@ def _tune(*args: str) -> subprocess.CompletedProcess:
 def test_tune_from_a_folder_of_bags(bag_folder: Path, tmp_path: Path) -> None:
     out = tmp_path / "tuning"
     done = _tune(
-        "--bags", str(bag_folder), "--law", "ppf", "--grid", "7", "--no-plots", "--out", str(out)
+        "--bags",
+        str(bag_folder),
+        "--deflections",
+        str(DEG),
+        "--law",
+        "ppf",
+        "--grid",
+        "7",
+        "--no-plots",
+        "--out",
+        str(out),
     )
     assert done.returncode == 0, done.stdout + done.stderr
     line = next(x for x in done.stdout.splitlines() if x.strip().startswith(f"{DEG:.1f} deg"))
@@ -82,16 +63,35 @@ def test_tune_from_a_folder_of_bags(bag_folder: Path, tmp_path: Path) -> None:
 
 
 def test_tune_from_bags_named_one_by_one(bag_folder: Path, tmp_path: Path) -> None:
-    bags = [str(bag_folder / f"ident_{n}") for n in ("F", "V1a", "V2a")]
+    bags = [str(bag_folder / f"open_{n}") for n in ("F", "V1a", "V2a")]
     done = _tune(
-        "--bags", *bags, "--law", "ppf", "--grid", "5", "--no-plots", "--out", str(tmp_path)
+        "--bags",
+        *bags,
+        "--deflections",
+        str(DEG),
+        "--law",
+        "ppf",
+        "--grid",
+        "5",
+        "--no-plots",
+        "--out",
+        str(tmp_path),
     )
     assert done.returncode == 0, done.stdout + done.stderr
     assert "PPF on 'bags'" in done.stdout
 
 
 def test_bags_without_an_input_get_one_line(bag_folder: Path, tmp_path: Path) -> None:
-    done = _tune("--bags", str(bag_folder / "ident_F"), "--law", "ppf", "--out", str(tmp_path))
+    done = _tune(
+        "--bags",
+        str(bag_folder / "open_F"),
+        "--deflections",
+        str(DEG),
+        "--law",
+        "ppf",
+        "--out",
+        str(tmp_path),
+    )
     assert done.returncode == 2
     assert done.stderr.strip() == (
         f"flexhinge-tune: {DEG:g} deg: no bag excites V1a, V2a (tuning needs F, V1a, V2a)"
