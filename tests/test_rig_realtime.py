@@ -40,8 +40,11 @@ def test_realtime_plant_paces_holds_and_counts_missing_commands(pacing):
             LoopStatistics, topics.LOOP_STATISTICS.name, stats.append, topics.STATUS
         )
         assert rig.plant.mode == "realtime"
-        start_wall, start_step = time.monotonic(), rig.plant.step
         rig.spin_in_background()
+        # the pacing thread runs from the plant's construction: one behind its schedule then
+        # catches up in a burst, so the window starts once it has run for a while
+        time.sleep(0.5)
+        start_wall, start_step = time.monotonic(), rig.plant.step
         time.sleep(4.0)
         rig.stop_background()
         elapsed = time.monotonic() - start_wall
