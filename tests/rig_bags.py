@@ -9,7 +9,6 @@ files read them.
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 #: chirps as short as still give a fit within the tolerances of test_fit.py: the 0.5 %-damped
@@ -30,35 +29,22 @@ RIG_ARGS = (
 
 
 def _identify(session, name: str, bag: Path, input_name: str, f0: float, f1: float) -> None:
-    from rclpy.parameter import Parameter
+    """One open-loop run at every deflection, by the main job's own identification call."""
+    from flexhinge_bringup.experiment import identify
 
-    from flexhinge_ident.ident_node import IdentNode
-
-    overrides = [
-        Parameter("input", value=input_name),
-        Parameter("loop", value="partially_open"),
-        Parameter("deflections_deg", value=",".join(f"{d:g}" for d in DEFLECTIONS_DEG)),
-        Parameter("period_s", value=1.0),
-        Parameter("n_periods", value=5),
-        Parameter("drop_periods", value=3),
-        Parameter("f0_hz", value=f0),
-        Parameter("f1_hz", value=f1),
-        Parameter("settle_s", value=0.5),
-        Parameter("settle_tolerance_deg", value=0.05),
-        Parameter("output", value=str(bag)),
-        Parameter("exit_when_done", value=False),
-        Parameter("progress_period_s", value=60.0),
-    ]
-    ident = IdentNode(session.context, node_name=name, parameter_overrides=overrides)
-    session.add(ident)
-    started = time.monotonic()
-    try:
-        while ident.state not in ("done", "failed"):
-            assert time.monotonic() - started < 1200, f"identification {name} did not finish"
-            time.sleep(0.05)
-        assert ident.state == "done", ident.failure
-    finally:
-        session.retire(ident)
+    identify(
+        session,
+        name,
+        bag,
+        input_name=input_name,
+        deflections=DEFLECTIONS_DEG,
+        loop="partially_open",
+        period_s=1.0,
+        n_periods=5,
+        settle_s=0.5,
+        log=lambda text: None,
+        measured={"drop_periods": 3, "f0_hz": f0, "f1_hz": f1},
+    )
 
 
 def record_rig_bags(out: Path) -> list[Path]:
