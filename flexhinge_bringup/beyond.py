@@ -9,7 +9,12 @@ loop with the F chirp, exactly as the thesis' Table 5 PPF figures are measured):
   leafspring's own measured ``gm`` (``gm_A`` from the V1a chirp, ``gm_B`` from a V2a chirp);
 * ``ppf_scheduled``: the identical-damper PPF optimum with deflection schedules made from the
   open-loop identification bags (:mod:`flexhinge_control.schedule`), identified over the four
-  deflections in one run while the stage moves and the dampers follow it.
+  deflections in one run while the stage moves and the dampers follow it;
+* ``rfc_rolloff``: RFC with a Butterworth roll-off (law ``rfc_lp``), tuned per deflection on
+  the open-loop bags of this job with its corner as a fourth parameter
+  (:mod:`flexhinge_tuning.rolloff`); the damper loops are identified up to near Nyquist
+  (:data:`WIDE_F1_FRACTION`), so that ``gm`` and ``1/Ms`` see the modes and the sampled
+  actuator channel that make plain RFC trip the rig.
 
 Compute (:func:`run_beyond`, :func:`beyond_summary`) is apart from rendering
 (:func:`beyond_markdown`, :func:`beyond_plots`).
@@ -30,6 +35,18 @@ from flexhinge_tuning.plant_props import frd_gain_margin, peak_in_band
 #: The thesis' Table 5: measured PPF peak reduction on the hardware, dB.
 THESIS_TABLE5_PPF_DB = {0.0: 6.0, 2.8: 13.9, 5.7: 15.3, 8.5: 16.8}
 DAMPERS = ("damper_a", "damper_b")
+#: End of the wide-band V1a / V2a chirps as a fraction of the sample rate (0.4: 800 Hz at 2 kHz,
+#: 880 Hz with the measured mode's 10 % sweep margin, below the 1 kHz Nyquist frequency).
+WIDE_F1_FRACTION = 0.4
+#: Period of the wide-band chirps, s: their lines 1 / period apart.  The Nyquist stability check
+#: unwraps the phase of det(I - C G) between lines, and the rig's 0.5 %-damped modes need lines
+#: 0.25 Hz apart for it (on the sampled 'rig' calibration, over 243 rfc_lp points: 0.25 Hz lines
+#: agree with the pole test at all but the boundary points, 1 Hz lines miss 15 %).
+WIDE_PERIOD_S = 4.0
+#: The grid (points per axis, the thesis' window) of the rolled-off RFC's search at each corner.
+ROLLOFF_GRID = 15
+#: The loop the rolled-off RFC's 1/Ms bound applies to: the 2x2 loop the rig closes.
+ROLLOFF_MS_LOOP = "mimo"
 
 
 def measured_peak_reduction_db(open_frf: Any, closed_frf: Any, omega_par_hz: float) -> float:
@@ -193,6 +210,90 @@ def run_scheduled(
     return run, ctx.bags / name
 
 
+def identify_wide_loops(ctx: BeyondContext) -> dict[float, Any]:
+    """V1a and V2a chirps up to :data:`WIDE_F1_FRACTION` of the sample rate at every
+    deflection (open loop); per deflection the joined ``V1a, V2a -> V1b, V2b`` estimate."""
+    from flexhinge_tuning.frf import assemble_frd
+
+    fs = ctx.session.plant.settings.rig.sample_rate_hz
+    common = {
+        **ctx.common,
+        "deflections": tuple(sorted(ctx.props)),
+        "loop": "partially_open",
+        "period_s": WIDE_PERIOD_S,
+    }
+    band = {"f0_hz": 10.0, "f1_hz": WIDE_F1_FRACTION * fs}
+    per_input: dict[float, dict[str, Any]] = {}
+    for name in ("V1a", "V2a"):
+        record = ctx.identify(
+            ctx.session,
+            f"ident_open_{name.lower()}_wide",
+            ctx.bags / f"open_loop_{name}_wide",
+            input_name=name,
+            measured={**(ctx.measured_open or {}), **band},
+            **common,
+        )
+        for deg, estimate in ctx.frfs(record).items():
+            per_input.setdefault(deg, {})[name] = estimate
+    return {
+        deg: assemble_frd(both, require_all=False, name=f"loops_{deg:g}_deg".replace(".", "p"))
+        for deg, both in per_input.items()
+    }
+
+
+def run_rfc_rolloff(ctx: BeyondContext, open_v2a: Mapping[float, Any]) -> BeyondRun:
+    """``rfc_lp`` tuned per deflection on this job's bags (F, V1a, V2a in band; the loops wide),
+    then measured at every deflection with identical dampers."""
+    from flexhinge_tuning.frf import assemble_frd
+    from flexhinge_tuning.rolloff import tune_rolloff
+    from flexhinge_tuning.sources import FrdSource
+
+    loops = identify_wide_loops(ctx)
+    data = {
+        deg: assemble_frd(
+            {"F": ctx.open_f[deg], "V1a": ctx.open_v1a[deg], "V2a": open_v2a[deg]},
+            require_all=False,
+            name=f"bags_{deg:g}_deg".replace(".", "p"),
+        )
+        for deg in sorted(ctx.props)
+    }
+    rig = ctx.session.plant.settings.rig
+    # the damper answers step k's sample with the command for k + 1; the plant adds its own delay
+    loop_delay_s = (1 + rig.computation_delay_samples) / rig.sample_rate_hz
+    source = FrdSource(data, name="bags:open_loop", loop_data=loops, loop_delay_s=loop_delay_s)
+    tunings = {
+        deg: tune_rolloff(source, deg, grid=ROLLOFF_GRID, ms_loop=ROLLOFF_MS_LOOP)
+        for deg in sorted(ctx.props)
+    }
+    run = BeyondRun(
+        "rfc_rolloff",
+        "rfc_lp",
+        {"per_deflection": {f"{deg:g}": t.to_dict() for deg, t in tunings.items()}},
+    )
+    for i, (deg, tuning) in enumerate(tunings.items()):
+        e, gm_hz = tuning.result.evaluations[0], tuning.result.searches[0].gm.frequency_hz
+        ctx.log(
+            f"  RFC_LP at {deg:4.1f} deg on the bags: lp_ratio {tuning.lp_ratio:g}, (K/gm, zeta_c, "
+            f"omega_c/omega_par) = {_triple(tuning.damper_parameters())}, gm {e.gm:.2f} "
+            f"(crossing at {gm_hz:.0f} Hz), predicted "
+            f"-{e.peak_open_db - e.peak_closed_db:.1f} dB"
+        )
+        ctx.session.set("nominal_holder", deflection_deg=deg)
+        settings = {
+            "law": "rfc_lp",
+            "parameterisation": "normalised",
+            **tuning.damper_parameters(),
+            "gain_ratio": min(tuning.optimum[0], 0.99),
+            "gm": float(e.gm),
+            "omega_par_hz": float(e.omega_par_hz),
+        }
+        _apply(ctx.session, {d: settings for d in DAMPERS})
+        _closed_loop(ctx, run, f"closed_loop_rfc_rolloff_{i}", (deg,))
+        run.rows[-1]["lp_ratio"] = tuning.lp_ratio
+        run.rows[-1]["predicted_peak_reduction_db"] = e.peak_open_db - e.peak_closed_db
+    return run
+
+
 def scheduled_time_series(bag: Path) -> dict[str, np.ndarray]:
     """Stage angle and the dampers' running controller frequency over rig time, from a bag."""
     from flexhinge_msgs.msg import SensorSample
@@ -242,6 +343,7 @@ def run_beyond(ctx: BeyondContext, ppf_optimum: Sequence[float]) -> dict[str, An
     runs = [run_per_leafspring(ctx, open_v2a)]
     scheduled, bag = run_scheduled(ctx, open_v2a, ppf_optimum)
     runs.append(scheduled)
+    runs.append(run_rfc_rolloff(ctx, open_v2a))
     ctx.session.set("nominal_holder", deflection_deg=0.0)
     return {"runs": runs, "scheduled_bag": bag, "open_f": ctx.open_f, "props": ctx.props}
 
@@ -288,7 +390,13 @@ def beyond_markdown(summary: Mapping[str, Any], figures: Sequence[str]) -> list[
         "on 'model' (six parameters, 1/Ms >= 0.3 on loop A, loop B and the 2x2 loop), each "
         "normalised by its own measured gm. `ppf_scheduled`: the identical PPF optimum with "
         "omega_par and gm following the measured angle (schedules from the open-loop bags), "
-        "one identification over the whole stroke.",
+        "one identification over the whole stroke. `rfc_rolloff`: RFC with a Butterworth "
+        "roll-off, tuned at each deflection on this job's open-loop bags (damper loops "
+        "identified to near Nyquist with 0.25 Hz lines, gm from them, the rig's 2-sample loop "
+        "delay added; 1/Ms >= 0.3 on the 2x2 loop and stability by the Nyquist criterion on the "
+        "measured loops; the corner lp_ratio = omega_lp/omega_par searched as a fourth "
+        "parameter), both dampers alike. The plain RFC with the thesis' "
+        "parameters is in the Table 5 comparison above.",
         "",
         "| deg | thesis Table 5 PPF | identical PPF | " + " | ".join(names) + " |",
         "| --- | --- | --- | " + " | ".join("---" for _ in names) + " |",
@@ -318,6 +426,22 @@ def beyond_markdown(summary: Mapping[str, Any], figures: Sequence[str]) -> list[
             + _triple(p["b"])
             + ".",
         ]
+    if "rfc_rolloff" in summary:
+        lines += ["", "Rolled-off RFC per deflection (tuned on the bags, then measured):", ""]
+        lines += [
+            "| deg | lp_ratio | K/gm, zeta_c, omega_c/omega_par | gm | predicted on the bags, dB "
+            "| measured on the rig, dB |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        measured = {r["deflection_deg"]: r for r in summary["rfc_rolloff"]["deflections"]}
+        for t in summary["rfc_rolloff"]["parameters"]["per_deflection"].values():
+            row = measured.get(t["deflection_deg"], {})
+            lines.append(
+                f"| {t['deflection_deg']:g} | {t['lp_ratio']:g} | {_triple(t)} | {t['gm']:.2f} "
+                f"| {_db(t['predicted_peak_reduction_db'])} | "
+                + (_db(row.get("measured_peak_reduction_db")) if row.get("stable") else "UNSTABLE")
+                + " |"
+            )
     lines += [""] + [f"![{f}]({f})" for f in figures]
     return lines
 

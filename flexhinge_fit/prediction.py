@@ -127,6 +127,7 @@ def sampled_loop(
     *,
     sample_rate_hz: float = 2000.0,
     loop_delay_samples: int = 2,
+    omega_lp_hz: float | None = None,
 ) -> LoopPrediction:
     """Close identical dampers on both leafsprings around the sampled plant.
 
@@ -136,7 +137,7 @@ def sampled_loop(
         The plant.
     deflection_deg : float
         Deflection.
-    law : {'ppf', 'rfc'}
+    law : {'ppf', 'rfc', 'rfc_lp'}
         Law (its feedback sign folded in).
     gain, zeta_c, omega_c_hz : float
         Absolute damper parameters.
@@ -144,6 +145,8 @@ def sampled_loop(
         The rig's sample rate.
     loop_delay_samples : int
         Steps between the sample a command is computed from and the step it is applied over.
+    omega_lp_hz : float, optional
+        Roll-off corner of ``rfc_lp`` (Hz).
 
     Returns
     -------
@@ -154,7 +157,7 @@ def sampled_loop(
 
     dt = 1.0 / sample_rate_hz
     plant = _sampled_plant(model, deflection_deg, sample_rate_hz)
-    section = discretise(law, gain, zeta_c, omega_c_hz, sample_rate_hz)
+    section = discretise(law, gain, zeta_c, omega_c_hz, sample_rate_hz, omega_lp_hz=omega_lp_hz)
     delay = ct.tf([1.0], [1.0] + [0.0] * loop_delay_samples, dt)
     one = ct.ss(ct.tf(list(section.b), list(section.a), dt) * delay)
     n = one.nstates

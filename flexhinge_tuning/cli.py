@@ -46,7 +46,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="tune on measured data: identification bags (one per excited input F, V1a, V2a) "
         "or folders of them; RFC needs --gm",
     )
+    ap.add_argument(
+        "--loop-bags",
+        nargs="+",
+        default=None,
+        metavar="BAG",
+        help="with --bags: V1a and V2a identification bags up to near Nyquist for the damper "
+        "loops (gm, 1/Ms and a Nyquist stability check on them)",
+    )
+    ap.add_argument(
+        "--loop-delay-samples",
+        type=number("loop_delay_samples", 2, low=0.0),
+        default=None,
+        help="samples the running damper adds to the measured loops (default: 2, the emulated "
+        "rig's, with --loop-bags; else 0)",
+    )
     ap.add_argument("--law", nargs="+", choices=TUNABLE_LAWS, default=["ppf", "rfc"])
+    ap.add_argument(
+        "--lp-ratio",
+        nargs="+",
+        type=number("lp_ratio", 4.0, low=1.0, high=40.0),
+        default=None,
+        metavar="R",
+        help="rfc_lp roll-off corner omega_lp/omega_par in [1, 40]; several: searched as a fourth "
+        "parameter at each deflection (writes rolloff.json into --out)",
+    )
     ap.add_argument(
         "--deflections",
         nargs="+",
@@ -113,16 +137,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.bags and (args.frd or args.model != "model"):
             raise TuningInputError("--bags tunes on measured data: give neither --frd nor --model")
         if args.bags:
-            source, bag_deflections = bag_source(args.bags, args.gm, args.deflections)
+            source, bag_deflections = bag_source(
+                args.bags, args.gm, args.deflections, args.loop_bags, args.loop_delay_samples
+            )
             if args.deflections is None:
                 deflections = [d for d in DEFLECTIONS_DEG if d in bag_deflections]
                 deflections = deflections or bag_deflections
-        elif args.frd:
+        elif args.loop_bags:
+            raise TuningInputError("--loop-bags goes with --bags")
+        if args.frd and args.bags is None:
             from flexhinge_tuning.frf import load_frf_set
 
             data = load_frf_set(args.frd)
             source = FrdSource(data, name="frd", gm=args.gm)
-        else:
+        elif args.bags is None:
             source = ModelSource(args.model, gm=args.gm)
         if args.per_leafspring:
             from flexhinge_tuning.per_leafspring import run_per_leafspring
@@ -133,6 +161,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         results = []
         for law in args.law:
+            if law == "rfc_lp" and args.lp_ratio and len(args.lp_ratio) > 1:
+                _search_corners(source, deflections, grid, args)
+                continue
             progress = None if args.quiet else text_progress()
             r = tune(
                 source,
@@ -143,6 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ms_loop=args.ms_loop,
                 region_tol=args.region_tol,
                 progress=progress,
+                lp_ratio=args.lp_ratio[0] if args.lp_ratio else None,
             )
             results.append(r)
             opt = ", ".join(f"{v:.3f}" for v in r.optimum)
@@ -160,6 +192,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 )
             for note in r.notes:
                 print(f"  note: {note}")
+        if not results:
+            return 0
         rep = write_report(
             args.out, results, plots=not args.no_plots, crosscheck=not args.no_crosscheck
         )
@@ -170,16 +204,66 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def _search_corners(source: Any, deflections: Sequence[float], grid: Any, args: Any) -> None:
+    """``rfc_lp`` with its corner searched at each deflection (`flexhinge_tuning.rolloff`);
+    prints each deflection's choice and writes ``rolloff.json`` into ``args.out``."""
+    import json
+    from pathlib import Path
+
+    from flexhinge_tuning.rolloff import tune_rolloff
+
+    out = {}
+    for deg in deflections:
+        t = tune_rolloff(source, deg, args.lp_ratio, grid, ms_min=args.ms_min, ms_loop=args.ms_loop)
+        e = t.result.evaluations[0]
+        r, z, q = t.optimum
+        print(
+            f"RFC_LP at {deg:g} deg on '{t.result.source_name}': lp_ratio {t.lp_ratio:g}, "
+            f"K/gm, zeta_c, omega_c/omega_par = ({r:.3f}, {z:.3f}, {q:.3f}); gm {e.gm:.2f}, "
+            f"peak -{e.peak_reduction_db:.1f} dB, 1/Ms {e.inv_ms[args.ms_loop]:.3f}"
+            + {True: "", False: " UNSTABLE", None: " (stability not checked)"}[e.stable]
+        )
+        out[f"{deg:g}"] = t.to_dict()
+        for note in t.result.notes:
+            print(f"  note: {note}")
+    folder = Path(args.out)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "rolloff.json").write_text(json.dumps(out, indent=2) + "\n")
+    print(f"corner search: {folder / 'rolloff.json'}")
+
+
 def bag_source(
-    paths: Sequence[str], gm: float | None, deflections_deg: Sequence[float] | None = None
+    paths: Sequence[str],
+    gm: float | None,
+    deflections_deg: Sequence[float] | None = None,
+    loop_paths: Sequence[str] | None = None,
+    loop_delay_samples: float | None = None,
 ) -> tuple[Any, list[float]]:
     """An `FrdSource` of the FRFs measured in identification bags (at ``deflections_deg``, or
-    every deflection they hold), and its deflections."""
+    every deflection they hold), and its deflections.
+
+    ``loop_paths``: V1a / V2a bags up to near Nyquist for the damper loops; the loops are then
+    delayed by ``loop_delay_samples`` (default 2, the emulated rig's) at the bags' sample rate.
+    """
     from flexhinge_tuning.bag_frd import frd_from_bags
     from flexhinge_tuning.tuning import FrdSource
 
     data = frd_from_bags(paths, deflections_deg=deflections_deg)
-    return FrdSource(data, name="bags", gm=gm), sorted(data)
+    loops, delay = None, loop_delay_samples or 0.0
+    if loop_paths:
+        loops = frd_from_bags(loop_paths, inputs=("V1a", "V2a"), deflections_deg=sorted(data))
+        delay = 2.0 if loop_delay_samples is None else loop_delay_samples
+    delay_s = delay / _sample_rate_hz(loop_paths or paths) if delay else 0.0
+    source = FrdSource(data, name="bags", gm=gm, loop_data=loops, loop_delay_s=delay_s)
+    return source, sorted(data)
+
+
+def _sample_rate_hz(paths: Sequence[str]) -> float:
+    """The sample rate of the first identification bag among ``paths``."""
+    from flexhinge_tuning.bag_frd import ident_bags, read_ident_bag
+
+    record = read_ident_bag(ident_bags(paths)[0])
+    return float(record.definitions[0]["sample_rate_hz"])
 
 
 if __name__ == "__main__":

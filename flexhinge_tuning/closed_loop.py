@@ -60,6 +60,7 @@ __all__ = [
     "h2_lyapunov",
     "inv_ms_batch",
     "inv_ms_from_response",
+    "nyquist_encirclements",
     "inv_ms_grid",
     "law_response",
     "loop_distance",
@@ -672,6 +673,58 @@ def inv_ms_from_response(
         inv_ms[lo:hi] = dist[np.arange(hi - lo), idx]
         f_at[lo:hi] = f[idx]
     return inv_ms, f_at
+
+
+def nyquist_encirclements(
+    g_yu: np.ndarray,
+    freq_hz: np.ndarray,
+    law: str,
+    gain: np.ndarray,
+    zeta: np.ndarray,
+    wc: np.ndarray,
+    *,
+    chunk_elements: int = 3_000_000,
+    omega_lp: float | None = None,
+) -> np.ndarray:
+    """Encirclements of the origin by ``det(I - C_s G_yu)`` over response data (both dampers).
+
+    The generalised Nyquist criterion for the 2x2 damper loop as the rig closes it (identical
+    dampers on both leafsprings): with a stable plant (the stage held) and a stable law, the
+    closed loop is stable if and only if ``det(I - C_s(jw) G_yu(jw))`` does not encircle the
+    origin as ``w`` runs over the whole axis.  On data from ``f0`` to ``f1`` the count is
+    ``(total phase change) / pi`` (the negative frequencies mirror the positive ones), exact when
+    the loop gain is small below ``f0`` and above ``f1`` (true for RFC, whose gain vanishes at
+    DC, and for any rolled-off law near Nyquist).  ``1/Ms`` is not a substitute: a lightly
+    damped mode that the loop drives around ``-1`` gives a large Nyquist circle whose points can
+    all stay well away from ``-1`` (measured on the sampled ``rig`` calibration at 2.8 deg:
+    ``rfc_lp`` with ``K = 9`` unstable at 150 Hz with ``1/Ms = 0.21`` on the 2x2 loop).  The
+    phase is unwrapped between data lines, so the lines must resolve the modes (1 Hz lines
+    resolve the rig's 0.5 %-damped 150 Hz mode, measured against the pole test).
+
+    Returns
+    -------
+    numpy.ndarray
+        (P,) integer counts; 0 where the closed loop is stable.
+    """
+    _check_law(law)
+    gain = np.atleast_1d(np.asarray(gain, dtype=float))
+    zeta = np.broadcast_to(np.asarray(zeta, dtype=float), gain.shape)
+    wc = np.broadcast_to(np.asarray(wc, dtype=float), gain.shape)
+    w = 2 * math.pi * np.asarray(freq_hz, dtype=float)
+    tr = (g_yu[0, 0] + g_yu[1, 1])[None]
+    dd = (g_yu[0, 0] * g_yu[1, 1] - g_yu[0, 1] * g_yu[1, 0])[None]
+    out = np.empty(gain.size, dtype=int)
+    step = max(1, chunk_elements // max(w.size, 1))
+    for lo in range(0, gain.size, step):
+        hi = min(lo + step, gain.size)
+        c = gain[lo:hi, None] * law_response(
+            law, zeta[lo:hi, None], wc[lo:hi, None], w[None], omega_lp
+        )
+        det = 1.0 - c * tr + c * c * dd
+        # the unwrapped phase's increments: the angle of each line's det over the previous one
+        turn = np.angle(det[:, 1:] * det[:, :-1].conj()).sum(axis=1)
+        out[lo:hi] = np.rint(turn / math.pi).astype(int)
+    return out
 
 
 # -- frequency-domain closed loop --------------------------------------------------------------

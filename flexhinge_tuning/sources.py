@@ -126,8 +126,13 @@ class ModelSource:
         return self._props[key]
 
 
-def _frd_block(frd: Any, deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """(freq_hz, G (3,3,nf)) of the sub-plant channels from a named FRD (or FrfEstimate)."""
+def _frd_channels(
+    frd: Any, deg: float, outputs: tuple[str, ...], inputs: tuple[str, ...], need: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """(freq_hz, G (len(outputs), len(inputs), nf)) of named channels of an FRD (or FrfEstimate).
+
+    ``need`` says in the error what the channels are for.
+    """
     if hasattr(frd, "frd") and not isinstance(frd, control.FrequencyResponseData):
         frd = frd.frd
     if not isinstance(frd, control.FrequencyResponseData):
@@ -136,20 +141,18 @@ def _frd_block(frd: Any, deg: float) -> tuple[np.ndarray, np.ndarray]:
             f"FrequencyResponseData, got {type(frd).__name__}"
         )
     ins, outs = list(frd.input_labels), list(frd.output_labels)
-    missing = [
-        f"{i}->{o}" for o in SUB_OUTPUTS for i in SUB_INPUTS if i not in ins or o not in outs
-    ]
+    missing = [f"{i}->{o}" for o in outputs for i in inputs if i not in ins or o not in outs]
     if missing:
         raise TuningInputError(
-            f"FRF-based tuning at {deg:g} deg needs the responses from F, V1a and V2a to z1, "
-            f"V1b and V2b (one identification per input); missing: {', '.join(missing)}"
+            f"{need} at {deg:g} deg needs the responses from {', '.join(inputs)} to "
+            f"{', '.join(outputs)} (one identification per input); missing: {', '.join(missing)}"
         )
     data = np.asarray(frd.frdata)
-    g = data[np.ix_([outs.index(o) for o in SUB_OUTPUTS], [ins.index(i) for i in SUB_INPUTS])]
+    g = data[np.ix_([outs.index(o) for o in outputs], [ins.index(i) for i in inputs])]
     bad = [
-        f"{SUB_INPUTS[i]}->{SUB_OUTPUTS[o]}"
-        for o in range(3)
-        for i in range(3)
+        f"{inputs[i]}->{outputs[o]}"
+        for o in range(len(outputs))
+        for i in range(len(inputs))
         if not np.all(np.isfinite(g[o, i]))
     ]
     if bad:
@@ -161,6 +164,11 @@ def _frd_block(frd: Any, deg: float) -> tuple[np.ndarray, np.ndarray]:
     if f.size < 8:
         raise TuningInputError(f"FRF data at {deg:g} deg has only {f.size} frequencies")
     return f, g
+
+
+def _frd_block(frd: Any, deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(freq_hz, G (3,3,nf)) of the sub-plant channels from a named FRD (or FrfEstimate)."""
+    return _frd_channels(frd, deg, SUB_OUTPUTS, SUB_INPUTS, "FRF-based tuning")
 
 
 class FrdSource:
@@ -184,6 +192,20 @@ class FrdSource:
         Override the parasitic frequency per deflection.
     h2_band_hz : tuple of float, optional
         Restrict the H2 integration to a band (default: all data).
+    loop_data : mapping, optional
+        Deflection -> FRD with the damper loops ``V1a, V2a -> V1b, V2b`` measured over a wider
+        band than ``data`` (up to near Nyquist), for what decides stability: ``gm`` and
+        ``1/Ms`` (:meth:`loop_block`).  A law that keeps its gain far above the parasitic
+        mode (RFC) is destabilised by modes beyond the F identification's band, where ``data``
+        sees nothing.  Default: the loops of ``data``.
+    loop_delay_s : float, optional
+        Delay the running damper adds to the measured loops, s: an identification bag measures
+        from the *applied* actuator value, while a damper's command computed from the sample of
+        step ``k`` takes effect ``n`` steps later (on the emulated rig ``n = 1 +
+        computation_delay_samples``, i.e. 2 samples, 1 ms at 2 kHz).  It multiplies the V1a and
+        V2a columns of :meth:`block` and :meth:`loop_block` by ``exp(-j w loop_delay_s)``; at
+        the parasitic mode it is a few degrees, near Nyquist it is what decides the stability
+        of a law whose gain stays up there.  Default 0 (the data as measured).
     """
 
     kind = "frd"
@@ -198,9 +220,14 @@ class FrdSource:
         dc_gain: float | Mapping[float, float] | None = None,
         omega_par_hz: Mapping[float, float] | None = None,
         h2_band_hz: tuple[float, float] | None = None,
+        loop_data: Mapping[float, Any] | None = None,
+        loop_delay_s: float = 0.0,
     ) -> None:
         if not data:
             raise TuningInputError("FRF source needs data for at least one deflection")
+        if not (math.isfinite(loop_delay_s) and 0.0 <= loop_delay_s < 0.1):
+            raise TuningInputError(f"loop_delay_s must be in [0, 0.1) s, got {loop_delay_s!r}")
+        self.loop_delay_s = float(loop_delay_s)
         self.name = name
         self.band_hz = band_hz
         self.h2_band_hz = h2_band_hz
@@ -208,7 +235,9 @@ class FrdSource:
         self._dc = dc_gain
         self._fpar = dict(omega_par_hz or {})
         self._data = {float(k): v for k, v in data.items()}
+        self._loop_data = {float(k): v for k, v in (loop_data or {}).items()}
         self._blocks: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._loop_blocks: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._props: dict[tuple[float, str, float | None], PlantProperties] = {}
 
     def _key(self, deg: float) -> float:
@@ -231,8 +260,42 @@ class FrdSource:
         """``(freq_hz, G)`` with ``G`` (3, 3, nf) ``[z1, V1b, V2b] x [F, V1a, V2a]``."""
         k = self._key(deg)
         if k not in self._blocks:
-            self._blocks[k] = _frd_block(self._data[k], k)
+            f, g = _frd_block(self._data[k], k)
+            g = g.copy()
+            g[:, 1:] *= self._delay(f)
+            self._blocks[k] = (f, g)
         return self._blocks[k]
+
+    def _delay(self, freq_hz: np.ndarray) -> np.ndarray:
+        """``exp(-j w loop_delay_s)`` at ``freq_hz`` (ones for no delay)."""
+        return np.exp(-2j * math.pi * freq_hz * self.loop_delay_s)
+
+    @property
+    def checks_stability(self) -> bool:
+        """Whether closed-loop stability is judged on the data: with ``loop_data`` (the loops
+        measured to near Nyquist), by the Nyquist criterion
+        (:func:`~flexhinge_tuning.closed_loop.nyquist_encirclements`); without, not at all
+        (band-limited data cannot say what the loop does above the band)."""
+        return bool(self._loop_data)
+
+    def loop_block(self, deg: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(freq_hz, G)`` with ``G`` (2, 2, nf) ``[V1b, V2b] x [V1a, V2a]``: the damper loops,
+        from ``loop_data`` where given (its own frequencies), else from :meth:`block`."""
+        k = self._key(deg)
+        if k not in self._loop_blocks:
+            wide = self._pick(self._loop_data, k) if self._loop_data else None
+            if self._loop_data and wide is None:
+                have = ", ".join(f"{d:g}" for d in sorted(self._loop_data))
+                raise TuningInputError(f"no loop FRF data for {k:g} deg (have: {have} deg)")
+            if wide is None:
+                f, g = self.block(k)  # the delay is in already
+                self._loop_blocks[k] = (f, g[1:, 1:])
+            else:
+                f, g = _frd_channels(
+                    wide, k, SUB_OUTPUTS[1:], SUB_INPUTS[1:], "the damper loops' FRF data"
+                )
+                self._loop_blocks[k] = (f, g * self._delay(f))
+        return self._loop_blocks[k]
 
     def h2_weights(self, deg: float) -> np.ndarray:
         """Trapezoid weights (rad/s) of the H2 integral on the data frequencies."""
@@ -265,9 +328,10 @@ class FrdSource:
             if given is not None:
                 gm = GainMargin(float(given), math.nan, law, *GM_REFERENCE_SHAPE, math.nan, "given")
             else:
+                f_loop, g_loop = self.loop_block(k)
                 gm = frd_gain_margin(
-                    f,
-                    g[1, 1],
+                    f_loop,
+                    g_loop[0, 0],
                     law,
                     float(fpar),
                     dc_gain=self._pick(self._dc, k),

@@ -58,6 +58,7 @@ from flexhinge_tuning.closed_loop import (
     inv_ms_batch,
     inv_ms_from_response,
     inv_ms_grid,
+    nyquist_encirclements,
 )
 from flexhinge_tuning.errors import TuningInputError
 from flexhinge_tuning.grid import Grid
@@ -196,9 +197,9 @@ def _inv_ms_all(
                 omega_lp=omega_lp,
             )
         else:
-            f, g = src.block(deg)
+            f, g_loop = src.loop_block(deg)
             v, fa = inv_ms_from_response(
-                g[1:, 1:],
+                g_loop,
                 f,
                 law,
                 np.array([k]),
@@ -314,9 +315,14 @@ def evaluate(
     band = (0.5 * fpar, 2.0 * fpar)
     f_o, pk_o = peak_in_band(f, g[0, 0], band)
     f_c, pk_c = peak_in_band(f, h, band)
+    stable = None
+    if src.checks_stability:
+        f_loop, g_loop = src.loop_block(deg)
+        turns = nyquist_encirclements(g_loop, f_loop, law, [k], [z], [wc], omega_lp=wl)
+        stable = bool(turns[0] == 0)
     return PointEvaluation(
         **common,
-        stable=None,
+        stable=stable,
         max_pole_real=math.nan,
         h2=h2_cl,
         h2_open=h2_open,
@@ -430,7 +436,11 @@ def _search(
             h2[lo:hi] = _h2_frd(hcl, wts)
             if progress:
                 progress(done0 + int(0.75 * hi), total, f"{label}: H2 (FRF)")
-        inv_ms, _ = inv_ms_from_response(g[1:, 1:], f, law, k, zz, wc, ms_loop, omega_lp=wl)
+        f_loop, g_loop = src.loop_block(deg)
+        inv_ms, _ = inv_ms_from_response(g_loop, f_loop, law, k, zz, wc, ms_loop, omega_lp=wl)
+        if src.checks_stability:
+            stable = nyquist_encirclements(g_loop, f_loop, law, k, zz, wc, omega_lp=wl) == 0
+            realisation = "FRF data, stability by the Nyquist criterion on the loop data"
         bad = ~np.isfinite(h2)
         stable[bad] = False
         h2[bad] = math.inf
@@ -464,7 +474,7 @@ def _search(
         h2_min=h2_min,
         region=region.reshape(shape),
         n_fallback=n_fallback,
-        stability_checked=src.kind == "model",
+        stability_checked=src.kind == "model" or src.checks_stability,
         realisation=realisation,
     )
 
@@ -564,10 +574,20 @@ def tune(
     notes: list[str] = []
     if src.kind == "frd":
         f, _ = src.block(searches[0].deflection_deg)
-        notes.append(
-            f"FRF source: closed-loop stability is not checked, 1/Ms and the H2 "
-            f"integral only cover the data ({f[0]:.3g}-{f[-1]:.4g} Hz)"
-        )
+        f_loop, _ = src.loop_block(searches[0].deflection_deg)
+        if src.checks_stability:
+            spacing = float(np.median(np.diff(f_loop)))
+            notes.append(
+                f"FRF source: stability by the Nyquist criterion and 1/Ms on the loop data "
+                f"({f_loop[0]:.3g}-{f_loop[-1]:.4g} Hz, lines {spacing:.3g} Hz apart; the "
+                f"criterion needs lines that resolve the lightest mode: 0.25 Hz for the rig's "
+                f"0.5 %-damped ones), H2 and peaks on the data ({f[0]:.3g}-{f[-1]:.4g} Hz)"
+            )
+        else:
+            notes.append(
+                f"FRF source: closed-loop stability is not checked, 1/Ms and the H2 "
+                f"integral only cover the data ({f[0]:.3g}-{f[-1]:.4g} Hz)"
+            )
         if law == "rfc":
             notes.append(
                 "RFC has no roll-off: its loop gain K G(jw) stays up to far above the "

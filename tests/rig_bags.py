@@ -28,17 +28,26 @@ RIG_ARGS = (
 )
 
 
-def _identify(session, name: str, bag: Path, input_name: str, f0: float, f1: float) -> None:
-    """One open-loop run at every deflection, by the main job's own identification call."""
+def _identify(
+    session,
+    name: str,
+    bag: Path,
+    input_name: str,
+    f0: float,
+    f1: float,
+    deflections=DEFLECTIONS_DEG,
+    loop: str = "partially_open",
+):
+    """One run at every deflection, by the main job's own identification call."""
     from flexhinge_bringup.experiment import identify
 
-    identify(
+    return identify(
         session,
         name,
         bag,
         input_name=input_name,
-        deflections=DEFLECTIONS_DEG,
-        loop="partially_open",
+        deflections=deflections,
+        loop=loop,
         period_s=1.0,
         n_periods=5,
         settle_s=0.5,
@@ -62,3 +71,51 @@ def record_rig_bags(out: Path) -> list[Path]:
     finally:
         session.close()
     return bags
+
+
+def measure_damped_rig(out: Path, deflection_deg: float, laws: dict) -> dict:
+    """Close identical dampers on the running rig and identify F -> z1 in closed loop, as the
+    open-loop F bag of `record_rig_bags` (same chirp), once per law.
+
+    ``laws``: law name -> absolute ``(K, zeta_c, omega_c_hz)``.  Returns law -> the closed-loop
+    FRF estimate at ``deflection_deg``, or ``None`` where the plant tripped.
+    """
+    from flexhinge_bringup.rig_session import RigSession
+    from flexhinge_tuning.bag_frd import frf_at_each_deflection
+
+    session = RigSession(RIG_ARGS)
+    session.spin_in_background()
+    fs = session.plant.settings.rig.sample_rate_hz
+    measured = {}
+    try:
+        session.set("nominal_holder", deflection_deg=deflection_deg)
+        for law, (gain, zeta_c, omega_c_hz) in laws.items():
+            for damper in ("damper_a", "damper_b"):
+                session.set(
+                    damper,
+                    law=law,
+                    parameterisation="absolute",
+                    gain=gain,
+                    zeta_c=zeta_c,
+                    omega_c_hz=omega_c_hz,
+                )
+            _, f0, f1 = CHIRPS[0]
+            record = _identify(
+                session,
+                f"ident_damped_{law}",
+                out / f"closed_{law}",
+                "F",
+                f0,
+                f1,
+                deflections=(deflection_deg,),
+                loop="closed",
+            )
+            tripped = bool(record.faults or session.plant.fault)
+            measured[law] = None if tripped else frf_at_each_deflection(record, fs)[deflection_deg]
+            for damper in ("damper_a", "damper_b"):
+                session.set(damper, law="off")
+            if session.plant.fault:
+                session.reset_fault()
+    finally:
+        session.close()
+    return measured

@@ -59,7 +59,8 @@ def _check_robustness(report: dict, md: str, folder) -> None:
 
 
 def _check_beyond_the_thesis(report: dict, md: str, folder) -> None:
-    """Per-leafspring and scheduled PPF measured on the emulated rig, in JSON and Markdown."""
+    """Per-leafspring and scheduled PPF and the rolled-off RFC measured on the emulated rig, in
+    JSON and Markdown."""
     beyond = report["beyond_thesis"]
     for name in ("ppf_per_leafspring", "ppf_scheduled"):
         rows = beyond[name]["deflections"]
@@ -69,6 +70,16 @@ def _check_beyond_the_thesis(report: dict, md: str, folder) -> None:
         assert reductions[0.0] > 3.0 and all(reductions[d] > 10.0 for d in (2.8, 5.7, 8.5))
         for r in rows:  # the scheduled dampers reach what per-deflection settings reach
             assert r["measured_peak_reduction_db"] > r["identical_ppf_db"] - 1.5, (name, r)
+    # the rolled-off RFC, tuned on this run's bags, holds on the rig where plain RFC trips, and
+    # the rig measures what the bags predicted
+    rows = beyond["rfc_rolloff"]["deflections"]
+    assert [r["deflection_deg"] for r in rows] == [0.0, 2.8, 5.7, 8.5]
+    assert all(r["stable"] for r in rows), rows
+    for r in rows:
+        assert abs(r["measured_peak_reduction_db"] - r["predicted_peak_reduction_db"]) < 1.0, r
+    assert all(r["measured_peak_reduction_db"] > 12.0 for r in rows[2:]), rows
+    tuned = beyond["rfc_rolloff"]["parameters"]["per_deflection"]
+    assert all(t["inv_ms"]["mimo"] >= 0.3 and 1.0 <= t["lp_ratio"] <= 6.0 for t in tuned.values())
     a, b = (beyond["ppf_per_leafspring"]["parameters"][x] for x in "ab")
     assert a != b and 0.3 <= a["gain_ratio"] < 1 and 0.3 <= b["gain_ratio"] < 1
     section = md.split("## Beyond the thesis", 1)[1]

@@ -83,6 +83,39 @@ def test_fitted_model_predicts_the_damped_rig(fitted_path):
 
 
 @pytest.mark.timeout(1800)
+def test_fitted_model_predicts_what_the_running_rig_measures(fitted_path, rig_bags, tmp_path):
+    """The prediction checked against a measurement: the dampers set from the fitted model run
+    on the emulated rig (real graph), F -> z1 identified in closed loop at 5.7 deg with the
+    chirp of the open-loop bag.  PPF: the measured peak reduction within 1 dB of the fitted
+    model's prediction; RFC: predicted unstable, and the rig trips."""
+    from rig_bags import measure_damped_rig
+
+    from flexhinge_bringup.beyond import measured_peak_reduction_db
+    from flexhinge_fit.prediction import absolute_law, sampled_loop
+    from flexhinge_plant.plant_model import load_model
+    from flexhinge_tuning.bag_frd import frf_at_each_deflection, read_ident_bag
+
+    deg = 5.7
+    fitted = load_model(fitted_path)
+    gains = {
+        law: absolute_law(fitted, deg, law, p)
+        for law, p in (("ppf", PPF_POINT), ("rfc", RFC_POINT))
+    }
+    predicted = {law: sampled_loop(fitted, deg, law, *g) for law, g in gains.items()}
+    assert predicted["ppf"].stable and not predicted["rfc"].stable
+    closed = measure_damped_rig(tmp_path, deg, gains)
+    assert closed["rfc"] is None  # tripped, as predicted
+    open_f = frf_at_each_deflection(read_ident_bag(rig_bags[0]), 2000.0)[deg]
+    f_par = fitted.parasitic_frequency_hz(deg)
+    measured_db = measured_peak_reduction_db(open_f, closed["ppf"], f_par)
+    print(
+        f"PPF at {deg} deg: predicted {predicted['ppf'].peak_reduction_db:.2f} dB, "
+        f"measured {measured_db:.2f} dB"
+    )
+    assert abs(predicted["ppf"].peak_reduction_db - measured_db) < 1.0
+
+
+@pytest.mark.timeout(1800)
 def test_holdout_check_predicts_the_middle_deflection(rig_bags, tmp_path):
     from flexhinge_fit import holdout_check, load_measurements
 

@@ -96,3 +96,55 @@ def test_bags_without_an_input_get_one_line(bag_folder: Path, tmp_path: Path) ->
     assert done.stderr.strip() == (
         f"flexhinge-tune: {DEG:g} deg: no bag excites V1a, V2a (tuning needs F, V1a, V2a)"
     )
+
+
+def test_rolled_off_rfc_with_its_corner_searched_on_the_bags(
+    rig_bags: list[Path], tmp_path: Path
+) -> None:
+    """``--law rfc_lp --lp-ratio ...`` with the V1a / V2a bags (10-950 Hz) as the loops: the
+    corner search writes rolloff.json, with gm from the wide loops and the rig's loop delay;
+    a point the Nyquist check calls stable is stable on the sampled rig (pole test)."""
+    from flexhinge_fit.prediction import sampled_loop
+
+    out = tmp_path / "tuning"
+    done = _tune(
+        "--bags",
+        *map(str, rig_bags),
+        "--loop-bags",
+        *map(str, rig_bags[1:]),
+        "--deflections",
+        str(DEG),
+        "--law",
+        "rfc_lp",
+        "--lp-ratio",
+        "2",
+        "3",
+        "--ms-loop",
+        "mimo",
+        "--grid",
+        "7",
+        "--out",
+        str(out),
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "Traceback" not in done.stderr
+    (line,) = [x for x in done.stdout.splitlines() if x.startswith("RFC_LP at 8.5 deg")]
+    chosen = json.loads((out / "rolloff.json").read_text())["8.5"]
+    assert [c["lp_ratio"] for c in chosen["candidates"]] == [2.0, 3.0]
+    assert f"lp_ratio {chosen['lp_ratio']:g}" in line and "UNSTABLE" not in line
+    assert chosen["gm"] > 1.0 and chosen["inv_ms"]["mimo"] >= 0.3
+    assert "Nyquist criterion" in done.stdout and "lines 1 Hz apart" in done.stdout
+    verdict = sampled_loop(
+        load_model("rig"),
+        DEG,
+        "rfc_lp",
+        chosen["gain_ratio"] * chosen["gm"],
+        chosen["zeta_c"],
+        chosen["freq_ratio"] * chosen["omega_par_hz"],
+        omega_lp_hz=chosen["lp_ratio"] * chosen["omega_par_hz"],
+    )
+    assert verdict.stable
+    bad = _tune("--loop-bags", str(rig_bags[1]), "--law", "rfc_lp")
+    assert (
+        bad.returncode == 2 and bad.stderr.strip() == "flexhinge-tune: --loop-bags goes with --bags"
+    )
