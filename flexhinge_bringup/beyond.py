@@ -10,7 +10,7 @@ loop with the F chirp, exactly as the thesis' Table 5 PPF figures are measured):
 * ``ppf_scheduled``: the identical-damper PPF optimum with deflection schedules made from the
   open-loop identification bags (:mod:`flexhinge_control.schedule`), identified over the four
   deflections in one run while the stage moves and the dampers follow it;
-* ``rfc_rolloff``: RFC with a Butterworth roll-off (law ``rfc_lp``), tuned per deflection on
+* ``rfc_rolloff``: RFC with a second-order roll-off (law ``rfc_lp``), tuned per deflection on
   the open-loop bags of this job with its corner as a fourth parameter
   (:mod:`flexhinge_tuning.rolloff`); the damper loops are identified up to near Nyquist
   (:data:`WIDE_F1_FRACTION`), so that ``gm`` and ``1/Ms`` see the modes and the sampled
@@ -390,8 +390,8 @@ def beyond_markdown(summary: Mapping[str, Any], figures: Sequence[str]) -> list[
         "on 'model' (six parameters, 1/Ms >= 0.3 on loop A, loop B and the 2x2 loop), each "
         "normalised by its own measured gm. `ppf_scheduled`: the identical PPF optimum with "
         "omega_par and gm following the measured angle (schedules from the open-loop bags), "
-        "one identification over the whole stroke. `rfc_rolloff`: RFC with a Butterworth "
-        "roll-off, tuned at each deflection on this job's open-loop bags (damper loops "
+        "one identification over the whole stroke. `rfc_rolloff`: RFC with a second-order "
+        "roll-off (damping 0.3), tuned at each deflection on this job's open-loop bags (damper loops "
         "identified to near Nyquist with 0.25 Hz lines, gm from them, the rig's 2-sample loop "
         "delay added; 1/Ms >= 0.3 on the 2x2 loop and stability by the Nyquist criterion on the "
         "measured loops; the corner lp_ratio = omega_lp/omega_par searched as a fourth "

@@ -11,7 +11,7 @@ Ranges, and why:
 
 ``law``
     ``'off'`` (default: a node never starts damping by itself), ``'ppf'``,
-    ``'rfc'``, ``'rfc_lp'`` (RFC with a second-order Butterworth roll-off,
+    ``'rfc'``, ``'rfc_lp'`` (RFC with a second-order roll-off,
     :mod:`flexhinge_control.resonant`).
 ``parameterisation``
     ``'normalised'`` (thesis eqs. 7-9, needs ``gm`` and ``omega_par_hz``)

@@ -9,9 +9,10 @@ damping and ``omega_c`` the controller frequency:
 * RFC, resonant feedback control:
   ``C(s) = K s^2 / (s^2 + 2 zeta_c wc s + wc^2)``, fed back *negatively*,
   ``u = -C y``;
-* RFC with roll-off, ``rfc_lp``: RFC followed by a second-order Butterworth
-  low-pass, ``C(s) = K s^2 / (s^2 + 2 zeta_c wc s + wc^2) *
-  wl^2 / (s^2 + sqrt(2) wl s + wl^2)``, fed back negatively like RFC; the
+* RFC with roll-off, ``rfc_lp``: RFC followed by a second-order low-pass of
+  damping ``zeta_lp = 0.3`` (:data:`LOWPASS_ZETA`, why there), ``C(s) = K s^2 /
+  (s^2 + 2 zeta_c wc s + wc^2) * wl^2 / (s^2 + 2 zeta_lp wl s + wl^2)``, fed
+  back negatively like RFC; the
   corner ``omega_lp`` (``wl``) is a parameter of the law, normalised like
   ``omega_c``: ``lp_ratio = omega_lp / omega_par``.  Plain RFC keeps its
   loop gain ``K`` up to far above the band, where the actuator channel's
@@ -133,8 +134,22 @@ ROLLED_OFF_LAWS: tuple[str, ...] = ("rfc_lp",)
 DEFAULT_LP_RATIO: float = 4.0
 """Default roll-off corner of ``rfc_lp``, ``omega_lp / omega_par`` (two octaves above the mode)."""
 
-LOWPASS_ZETA: float = 1.0 / math.sqrt(2.0)
-"""Damping of the roll-off of ``rfc_lp`` (second-order Butterworth: flat, no peak)."""
+LOWPASS_ZETA: float = 0.3
+"""Damping ``zeta_lp`` of the roll-off of ``rfc_lp``.
+
+A design choice, made on the emulated ``rig`` and not a figure of the thesis.  Below its
+corner a second-order low-pass lags the damper's phase at the mode, which costs damping; the
+lag at half the corner is 43 deg for a Butterworth section (``zeta_lp = 1/sqrt(2)``) and 22 deg
+at 0.3, while above the corner both fall as ``1/f^2``.  The price is a peak at the corner
+(+4.8 dB at 0.3, +8.1 dB at 0.2), which the gain margin and the Nyquist check of the measured
+loops account for.  Swept on the sampled ``rig`` (exact responses, the corner searched over
+:data:`flexhinge_tuning.rolloff.DEFAULT_LP_RATIOS`, 15^3 grid, 1/Ms >= 0.3 on the 2x2 loop),
+F -> z1 peak reduction at 0 / 2.8 / 5.7 / 8.5 deg, all stable:
+``zeta_lp`` 0.707: 3.8 / 11.5 / 13.9 / 14.9 dB; 0.5: 4.3 / 11.8 / 14.2 / 16.6;
+0.4: 4.6 / 12.7 / 15.6 / 17.6; 0.3: 4.9 / 13.7 / 16.4 / 18.8; 0.2: 5.6 / 15.5 / 16.3 / 15.4;
+0.1: 2.9 / 9.8 / 12.3 / 14.7.  0.3 is the best of the sweep at 5.7 and 8.5 deg and keeps the
+corner peak at half that of 0.2, in the band where a model is least known.
+"""
 
 LAW_ORDER: dict[str, int] = {"off": 0, "ppf": 2, "rfc": 2, "rfc_lp": 4}
 """Number of states of each law's realisation."""
@@ -262,7 +277,7 @@ def unit_response(
     """Signed unit-gain frequency response ``sigma C1(jw)`` (broadcasting all arguments).
 
     ``C1 = C / K``: PPF ``wc^2 / (s^2 + 2 zeta_c wc s + wc^2)``, RFC
-    ``s^2 / (...)``, ``rfc_lp`` RFC times ``wl^2 / (s^2 + sqrt(2) wl s + wl^2)``;
+    ``s^2 / (...)``, ``rfc_lp`` RFC times ``wl^2 / (s^2 + 2 zeta_lp wl s + wl^2)``;
     ``sigma = FEEDBACK_SIGN[law]``.  The law's response at
     gain ``K`` is ``K * unit_response(...)``.  Vectorised: the tuner evaluates
     it for whole grids of shapes at once.
@@ -358,7 +373,7 @@ def unit_realisation(
 
 
 def _rolled_off_realisation(law, zeta_c, omega_c_rad_s, omega_lp_rad_s):
-    """RFC (2 scaled states) in series with the Butterworth roll-off (2 scaled states)."""
+    """RFC (2 scaled states) in series with the roll-off (2 scaled states)."""
     ar, br, cr, dr = unit_realisation("rfc", zeta_c, omega_c_rad_s)
     p = ar.shape[0]
     wl = np.broadcast_to(np.asarray(omega_lp_rad_s, dtype=float), (p,))

@@ -31,7 +31,7 @@ __all__ = ["DEFAULT_LP_RATIOS", "RolloffTuning", "tune_rolloff"]
 
 DEFAULT_LP_RATIOS: tuple[float, ...] = (1.5, 2.0, 2.5, 3.0, 4.0, 6.0)
 """Corners ``omega_lp / omega_par`` searched by default: from where the roll-off's lag at the
-mode (about 60 deg at 1.5) costs most of the damping to where it leaves the loop gain as high
+mode (36 deg at 1.5) costs most of the damping to where it leaves the loop gain as high
 as plain RFC's up to the actuator channel's phase turn."""
 
 

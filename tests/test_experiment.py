@@ -77,7 +77,7 @@ def _check_beyond_the_thesis(report: dict, md: str, folder) -> None:
     assert all(r["stable"] for r in rows), rows
     for r in rows:
         assert abs(r["measured_peak_reduction_db"] - r["predicted_peak_reduction_db"]) < 1.0, r
-    assert all(r["measured_peak_reduction_db"] > 12.0 for r in rows[2:]), rows
+    assert all(r["measured_peak_reduction_db"] >= 12.0 for r in rows[1:]), rows
     tuned = beyond["rfc_rolloff"]["parameters"]["per_deflection"]
     assert all(t["inv_ms"]["mimo"] >= 0.3 and 1.0 <= t["lp_ratio"] <= 6.0 for t in tuned.values())
     a, b = (beyond["ppf_per_leafspring"]["parameters"][x] for x in "ab")

@@ -167,7 +167,7 @@ def _rfc_lp_settings(lp_ratio: float = 4.0) -> damper_params.DamperSettings:
 
 
 def test_running_rfc_lp_damper_matches_continuous_law() -> None:
-    """The damper runs RFC followed by the Butterworth roll-off at lp_ratio * omega_par: its
+    """The damper runs RFC followed by the roll-off at lp_ratio * omega_par: its
     measured response equals the one continuous law within the Tustin warping bound, exactly
     at omega_c, and rolls off (unlike RFC) above the corner."""
     settings = _rfc_lp_settings()
@@ -203,7 +203,7 @@ def test_rfc_lp_parameters_are_checked_and_converted() -> None:
 def test_tuner_and_gain_margin_take_rfc_lp() -> None:
     """tune(law='rfc_lp') searches with the roll-off in the loop: its gm is the gain margin of
     the rolled-off law, and its closed loop (H2, stability) is the one python-control builds
-    from an independent formulation of the law (RFC tf times the Butterworth tf)."""
+    from an independent formulation of the law (RFC tf times the roll-off tf, damping 0.3)."""
     import control as ct
 
     from flexhinge_plant.plant_model import load_model
@@ -228,7 +228,7 @@ def test_tuner_and_gain_margin_take_rfc_lp() -> None:
     assert e.gm != pytest.approx(tuning.evaluate("model", "rfc", result.optimum, 8.5).gm, rel=0.1)
     wc, wl = 2 * math.pi * e.omega_c_hz, 2 * math.pi * 5.0 * fpar
     law = ct.tf([e.gain, 0, 0], [1, 2 * e.zeta * wc, wc**2]) * ct.tf(
-        [wl**2], [1, math.sqrt(2) * wl, wl**2]
+        [wl**2], [1, 2 * 0.3 * wl, wl**2]
     )
     cl = ct.feedback(model.state_space(8.5), damper_block(law), sign=-1)
     f_z1 = ct.ss(cl.A, cl.B[:, [1]], cl.C[[1], :], cl.D[[1], [1]])

@@ -215,7 +215,7 @@ def test_table_5_names_the_trip_cause_next_to_unstable(small, tmp_path) -> None:
 
 def test_a_rolled_off_rfc_reports_without_thesis_rows_and_cross_checks(src, tmp_path) -> None:
     """``rfc_lp`` (not in the thesis) gets Tables 1 and 2 without thesis figures; its optimum is
-    re-evaluated by python-control with the Butterworth roll-off written out independently."""
+    re-evaluated by python-control with the roll-off written out independently."""
     result = tune(src, "rfc_lp", (2.8, 8.5), Grid(n=5))
     write_report(tmp_path, [result], plots=True)
     report = json.loads((tmp_path / "report.json").read_text())

@@ -47,7 +47,7 @@ def law_tf(
     """Unsigned law as a python-control transfer function (``wc``, ``omega_lp`` in rad/s).
 
     The independent cross-check formulation of thesis eqs. 1 and 2 and of the roll-off of
-    ``rfc_lp`` (a second-order Butterworth low-pass at ``omega_lp``; see the module docstring);
+    ``rfc_lp`` (a second-order low-pass of damping 0.3 at ``omega_lp``, written out here);
     the damper and the tuner use :mod:`flexhinge_control.resonant`.
     """
     num = [gain * wc**2] if law == "ppf" else [gain, 0.0, 0.0]
@@ -55,7 +55,7 @@ def law_tf(
     if law == "rfc_lp":
         if omega_lp is None:
             raise ValueError("law 'rfc_lp' needs omega_lp")
-        tf = tf * ct.tf([omega_lp**2], [1.0, math.sqrt(2.0) * omega_lp, omega_lp**2])
+        tf = tf * ct.tf([omega_lp**2], [1.0, 0.6 * omega_lp, omega_lp**2])
     return tf
 
 
