@@ -391,12 +391,12 @@ def beyond_markdown(summary: Mapping[str, Any], figures: Sequence[str]) -> list[
         "normalised by its own measured gm. `ppf_scheduled`: the identical PPF optimum with "
         "omega_par and gm following the measured angle (schedules from the open-loop bags), "
         "one identification over the whole stroke. `rfc_rolloff`: RFC with a second-order "
-        "roll-off (damping 0.3), tuned at each deflection on this job's open-loop bags (damper loops "
-        "identified to near Nyquist with 0.25 Hz lines, gm from them, the rig's 2-sample loop "
-        "delay added; 1/Ms >= 0.3 on the 2x2 loop and stability by the Nyquist criterion on the "
-        "measured loops; the corner lp_ratio = omega_lp/omega_par searched as a fourth "
-        "parameter), both dampers alike. The plain RFC with the thesis' "
-        "parameters is in the Table 5 comparison above.",
+        "roll-off (damping 0.3), tuned at each deflection on this job's open-loop bags "
+        "(damper loops identified to near Nyquist with 0.25 Hz lines, gm from them, the rig's "
+        "2-sample loop delay added; 1/Ms >= 0.3 on the 2x2 loop and stability by the Nyquist "
+        "criterion on the measured loops; the corner lp_ratio = omega_lp/omega_par searched as "
+        "a fourth parameter), both dampers alike. The plain RFC with the thesis' parameters is "
+        "in the Table 5 comparison above.",
         "",
         "| deg | thesis Table 5 PPF | identical PPF | " + " | ".join(names) + " |",
         "| --- | --- | --- | " + " | ".join("---" for _ in names) + " |",

@@ -45,6 +45,17 @@ def _fmt_q(values: list[float], scale: float = 1.0, digits: int = 1) -> str:
     return " / ".join(f"{scale * v:.{digits}f}" for v in values)
 
 
+def _settings_text(st) -> str:
+    """``(K/gm, zeta_c, omega_c/omega_par)``, or per deflection with the corner."""
+    if st.normalised is not None:
+        return "(" + ", ".join(f"{v:.3f}" for v in st.normalised) + ")"
+    return " / ".join(
+        f"{s.deflection_deg:g} deg: ({s.gain / s.gm:.3f}, {s.zeta_c:.3f}, {s.freq_ratio:.3f}; "
+        f"lp_ratio {s.lp_ratio:g})"
+        for s in st.per_deflection
+    )
+
+
 def _results_table(result: RobustnessResult) -> list[str]:
     degs = " / ".join(f"{d:g}" for d in result.deflections_deg)
     lines = [
@@ -59,9 +70,8 @@ def _results_table(result: RobustnessResult) -> list[str]:
         per = " / ".join(f"{100 * v:.1f}" for v in result.stable[k].mean(axis=0))
         nominal_peak = " / ".join(f"{s.nominal_peak_reduction_db:.1f}" for s in st.per_deflection)
         nominal_h2 = " / ".join(f"{100 * s.nominal_h2_reduction:.1f}" for s in st.per_deflection)
-        settings = ", ".join(f"{v:.3f}" for v in st.normalised)
         lines.append(
-            f"| {law.upper()} | ({settings}), {st.source} | {100 * p:.1f} % "
+            f"| {law.upper()} | {_settings_text(st)}, {st.source} | {100 * p:.1f} % "
             f"[{100 * lo:.1f}, {100 * hi:.1f}] | {per} % | "
             f"{_fmt_q(result.quantiles(law, 'peak_reduction_db'))} ({nominal_peak}) | "
             f"{_fmt_q(result.quantiles(law, 'h2_reduction'), 100.0)} ({nominal_h2}) |"
@@ -70,7 +80,8 @@ def _results_table(result: RobustnessResult) -> list[str]:
 
 
 def _drivers(result: RobustnessResult) -> list[str]:
-    """Median perturbation of the unstable samples against all samples, per law."""
+    """Median perturbation of the unstable samples against the stable ones, per law (against all
+    samples when none is stable)."""
     s = result.samples
     has_extra = s.extra_mode_count > 0
     quantities = {
@@ -84,15 +95,18 @@ def _drivers(result: RobustnessResult) -> list[str]:
         bad = ~result.stable_everywhere(law)
         if not bad.any():
             continue
+        good, other = (
+            (~bad, "stable samples") if (~bad).any() else (np.ones_like(bad), "all samples")
+        )
         parts = [
-            f"{name} {np.median(v[bad]):.4g} (all samples {np.median(v):.4g})"
+            f"{name} {np.median(v[bad]):.4g} ({other} {np.median(v[good]):.4g})"
             for name, v in quantities.items()
         ]
         share = 100.0 * has_extra[bad].mean()
         lines.append(
             f"- {law.upper()}, {int(bad.sum())} unstable samples: median {'; '.join(parts)}; "
             f"{share:.0f} % of them have an extra mode "
-            f"(all samples {100 * has_extra.mean():.0f} %)."
+            f"({other} {100 * has_extra[good].mean():.0f} %)."
         )
     return lines
 

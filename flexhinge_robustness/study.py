@@ -6,13 +6,17 @@ Method:
   (:func:`flexhinge_tuning.tune`), or normalised settings given by the caller, turned into
   absolute settings per deflection with the *nominal* ``gm`` and ``omega_par``: the damper does
   not know the perturbation, as a rig tuned on a model does not know the structure's error.
+  A rolled-off law (``rfc_lp``) is tuned as it is used: at each deflection on its own, its
+  corner searched (:func:`flexhinge_tuning.rolloff.tune_rolloff`); its absolute corner
+  ``omega_lp`` is held fixed like ``omega_c``.
 * **Samples.** Perturbed calibrations (:mod:`.perturb`), drawn on the client from one seed.
 * **Figures per sample, law and deflection.** :func:`flexhinge_tuning.evaluate` on the perturbed
   plant with the absolute settings held fixed: the tuner's own closed loop (both dampers, the law
   of :mod:`flexhinge_control.resonant`), stability from the closed-loop poles, the H2 and peak
   reductions of F -> z1 and ``1/Ms``, exactly as the tuner computes them.  ``evaluate`` takes
-  normalised parameters; it is given ``gm = 1`` and ``K`` itself, and the frequency ratio with
-  respect to the perturbed ``omega_par`` that keeps ``omega_c`` at its nominal value.
+  normalised parameters; it is given ``gm = 1`` and ``K`` itself, and the frequency ratios with
+  respect to the perturbed ``omega_par`` that keep ``omega_c`` (and ``omega_lp``) at their
+  nominal values.
 * **Distribution.** Chunks of samples are mapped over a ``dask.distributed`` client
   (:mod:`.cluster`) and gathered in order; every number depends only on the seed, never on the
   number of workers.
@@ -29,12 +33,13 @@ from typing import Any
 import numpy as np
 import scipy.stats
 
-from flexhinge_control.resonant import LAWS
+from flexhinge_control.resonant import DEFAULT_LP_RATIO, LAWS, ROLLED_OFF_LAWS
 from flexhinge_plant.calibration import Calibration, load_calibration
 from flexhinge_plant.modal_model import DeflectionModel
 from flexhinge_robustness.perturb import PlantSamples, draw_samples, perturbed_calibration
 from flexhinge_robustness.uncertainty import Uncertainty, load_uncertainty
 from flexhinge_tuning import ModelSource, evaluate, tune
+from flexhinge_tuning.rolloff import tune_rolloff
 from flexhinge_tuning.thesis import DEFLECTIONS_DEG
 
 __all__ = [
@@ -75,6 +80,9 @@ class DamperSetting:
         Closed loop on the nominal plant stable.
     nominal_peak_reduction_db, nominal_h2_reduction, nominal_inv_ms : float
         The tuner's figures on the nominal plant.
+    lp_ratio, omega_lp_hz : float or None
+        Roll-off corner of a rolled-off law, ``omega_lp / omega_par`` on the nominal plant and
+        absolute (Hz); None for the others.
     """
 
     deflection_deg: float
@@ -88,14 +96,20 @@ class DamperSetting:
     nominal_peak_reduction_db: float
     nominal_h2_reduction: float
     nominal_inv_ms: float
+    lp_ratio: float | None = None
+    omega_lp_hz: float | None = None
 
 
 @dataclass(frozen=True)
 class LawSettings:
-    """The settings of one law: its normalised optimum and the absolute setting per deflection."""
+    """The settings of one law: its normalised optimum and the absolute setting per deflection.
+
+    ``normalised`` is None when the law was tuned at each deflection on its own (a rolled-off
+    law); its per-deflection points are then in ``per_deflection``.
+    """
 
     law: str
-    normalised: tuple[float, float, float]
+    normalised: tuple[float, float, float] | None
     per_deflection: tuple[DamperSetting, ...]
     source: str
 
@@ -107,6 +121,26 @@ class LawSettings:
         raise KeyError(f"no setting at {deflection_deg:g} deg")
 
 
+def _setting(e, ms_loop: str) -> DamperSetting:
+    """The absolute setting of an evaluated point, with the tuner's nominal figures."""
+    omega_lp_hz = None if e.lp_ratio is None else e.lp_ratio * e.omega_par_hz
+    return DamperSetting(
+        e.deflection_deg,
+        e.gain,
+        e.zeta,
+        e.omega_c_hz,
+        e.freq_ratio,
+        e.omega_par_hz,
+        e.gm,
+        bool(e.stable),
+        e.peak_reduction_db,
+        e.h2_reduction,
+        e.inv_ms[ms_loop],
+        e.lp_ratio,
+        omega_lp_hz,
+    )
+
+
 def _law_settings(source: ModelSource, law, normalised, deflections, ms_loop, ms_min, origin):
     evaluations = [
         evaluate(source, law, normalised, deg, ms_loop=ms_loop, ms_min=ms_min)
@@ -115,24 +149,22 @@ def _law_settings(source: ModelSource, law, normalised, deflections, ms_loop, ms
     return LawSettings(
         law,
         tuple(float(v) for v in normalised),
-        tuple(
-            DamperSetting(
-                e.deflection_deg,
-                e.gain,
-                e.zeta,
-                e.omega_c_hz,
-                e.freq_ratio,
-                e.omega_par_hz,
-                e.gm,
-                bool(e.stable),
-                e.peak_reduction_db,
-                e.h2_reduction,
-                e.inv_ms[ms_loop],
-            )
-            for e in evaluations
-        ),
+        tuple(_setting(e, ms_loop) for e in evaluations),
         origin,
     )
+
+
+def _rolled_off_settings(source: ModelSource, law, deflections, grid, ms_loop, ms_min, origin):
+    """Per deflection, the corner search's optimum (a rolled-off law is tuned as it is used)."""
+    settings = []
+    for deg in deflections:
+        tuning = tune_rolloff(source, deg, grid=grid, ms_loop=ms_loop, ms_min=ms_min)
+        e = evaluate(
+            source, law, tuning.optimum, deg, ms_loop=ms_loop, ms_min=ms_min,
+            lp_ratio=tuning.lp_ratio,
+        )  # fmt: skip
+        settings.append(_setting(e, ms_loop))
+    return LawSettings(law, None, tuple(settings), origin)
 
 
 def tuned_settings(
@@ -158,7 +190,8 @@ def tuned_settings(
     grid : int
         Points per axis of the tuner's grid search (used when ``normalised`` is not given).
     normalised : sequence of 3 float, optional
-        ``(K/gm, zeta_c, omega_c/omega_par)`` to use instead of tuning.
+        ``(K/gm, zeta_c, omega_c/omega_par)`` to use instead of tuning (a rolled-off law then
+        keeps :data:`~flexhinge_control.resonant.DEFAULT_LP_RATIO`).
     ms_loop, ms_min : str, float
         The tuner's sensitivity constraint.
 
@@ -168,11 +201,17 @@ def tuned_settings(
         Normalised optimum and the absolute settings with the tuner's nominal figures.
     """
     source = ModelSource(DeflectionModel(calibration))
+    if normalised is None and law in ROLLED_OFF_LAWS:
+        origin = (
+            f"tuned per deflection on '{calibration.meta.name}' ({grid}^3 grid, "
+            "roll-off corner searched)"
+        )
+        return _rolled_off_settings(source, law, deflections, grid, ms_loop, ms_min, origin)
     if normalised is None:
         result = tune(source, law, deflections, grid, ms_loop=ms_loop, ms_min=ms_min)
         normalised, origin = result.optimum, f"tuned on '{calibration.meta.name}' ({grid}^3 grid)"
     else:
-        origin = "given"
+        origin = "given" if law not in ROLLED_OFF_LAWS else f"given, lp_ratio {DEFAULT_LP_RATIO:g}"
     return _law_settings(source, law, normalised, deflections, ms_loop, ms_min, origin)
 
 
@@ -220,9 +259,10 @@ def evaluate_samples(
             for k, law_settings in enumerate(settings):
                 s = law_settings.at(deg)
                 ratio = s.freq_ratio * (s.omega_par_hz / omega_par)
+                lp = None if s.omega_lp_hz is None else s.omega_lp_hz / omega_par
                 e = evaluate(
                     source, law_settings.law, (s.gain, s.zeta_c, ratio), deg,
-                    ms_loop=ms_loop, ms_min=ms_min,
+                    ms_loop=ms_loop, ms_min=ms_min, lp_ratio=lp,
                 )  # fmt: skip
                 out["peak_open_db"][i, j] = e.peak_open_db
                 out["h2_open"][i, j] = e.h2_open
@@ -381,7 +421,7 @@ class RobustnessResult:
 
 def _settings_dict(settings: LawSettings) -> dict[str, Any]:
     return {
-        "normalised": list(settings.normalised),
+        "normalised": None if settings.normalised is None else list(settings.normalised),
         "source": settings.source,
         "per_deflection": [s.__dict__ for s in settings.per_deflection],
     }

@@ -227,10 +227,10 @@ def test_zero_uncertainty_reproduces_the_tuner_exactly(client2, tmp_path):
             assert np.all(result.peak_open_db[:, j] == e.peak_open_db)
 
 
-def _control_closed_loop_poles(model, law, setting, deg):
-    """Both dampers closed around the full 5x4 plant with python-control's own feedback."""
+def _control_closed_loop_poles(model, law_ss, deg):
+    """Both dampers (``law_ss``: V_b -> V_a, sign folded in) closed around the full 5x4 plant
+    with python-control's own feedback."""
     plant = model.state_space(deg)
-    law_ss = continuous_ss(law, setting.gain, setting.zeta_c, setting.omega_c_hz)
     dampers = control.append(law_ss, law_ss)  # [V1b, V2b] -> [V1a, V2a]
     pick_y = np.zeros((2, len(OUTPUT_NAMES)))
     pick_y[0, OUTPUT_NAMES.index("V1b")] = pick_y[1, OUTPUT_NAMES.index("V2b")] = 1.0
@@ -254,7 +254,8 @@ def test_stability_verdicts_agree_with_python_control(default_study):
             kk = r.law_index(law)
             for j, deg in enumerate(r.deflections_deg):
                 setting = r.settings[kk].at(deg)
-                poles = _control_closed_loop_poles(model, law, setting, deg)
+                law_ss = continuous_ss(law, setting.gain, setting.zeta_c, setting.omega_c_hz)
+                poles = _control_closed_loop_poles(model, law_ss, deg)
                 stable = bool(poles.real.max() < 0)
                 assert stable == r.stable[kk, i, j], (law, i, deg)
                 checked["stable" if stable else "unstable"] += 1
@@ -262,6 +263,50 @@ def test_stability_verdicts_agree_with_python_control(default_study):
                     assert poles.real.max() == pytest.approx(r.max_pole_real[kk, i, j], rel=1e-6)
     print(checked)
     assert checked["stable"] and checked["unstable"]
+
+
+def _rolled_off_rfc_ss(setting) -> control.StateSpace:
+    """rfc_lp written out here: RFC times a second-order low-pass of damping 0.3 at the
+    setting's absolute corner."""
+    wc, wl = 2 * np.pi * setting.omega_c_hz, 2 * np.pi * setting.omega_lp_hz
+    rfc = control.tf([-setting.gain, 0.0, 0.0], [1.0, 2 * setting.zeta_c * wc, wc**2])
+    return control.ss(rfc * control.tf([wl**2], [1.0, 0.6 * wl, wl**2]))
+
+
+def test_rolled_off_rfc_is_tuned_per_deflection_and_keeps_its_absolute_corner(client2, tmp_path):
+    """rfc_lp enters the study as it is used: tuned at each deflection with its corner searched
+    (zero uncertainty reproduces tune_rolloff), and on a perturbed plant the damper keeps its
+    nominal corner in Hz, checked against python-control's poles of the closed loop."""
+    from flexhinge_tuning.rolloff import tune_rolloff
+
+    zero = load_uncertainty(_write_toml(tmp_path / "zero.toml", _zero_doc()))
+    kwargs = dict(deflections=(8.5,), grid=9)
+    nominal = robustness_response(client2, "model", ("rfc_lp",), 2, zero, seed=3, **kwargs)
+    tuning = tune_rolloff(ModelSource("model"), 8.5, grid=9)
+    (setting,) = nominal.settings[0].per_deflection
+    e = tuning.result.evaluations[0]
+    assert nominal.settings[0].normalised is None and setting.lp_ratio == tuning.lp_ratio
+    assert setting.omega_lp_hz == pytest.approx(tuning.lp_ratio * e.omega_par_hz, rel=1e-12)
+    assert np.all(nominal.peak_reduction_db[0, :, 0] == e.peak_reduction_db)
+    assert "lp_ratio" in robustness_section(nominal)
+
+    doc = _zero_doc()
+    doc["parasitic_frequency"]["factor"] = {"distribution": "normal", "mean": 1.0, "std": 0.05}
+    # this optimum (corner 6 omega_par) loses stability between 0.1 and 0.14 ms of added delay
+    doc["delay"]["added_s"] = {"distribution": "uniform", "low": 0.0, "high": 0.0002}
+    moved = load_uncertainty(_write_toml(tmp_path / "moved.toml", doc))
+    r = robustness_response(client2, "model", ("rfc_lp",), 8, moved, seed=4, **kwargs)
+    cal = load_calibration("model")
+    verdicts = []
+    for i in range(r.n_samples):
+        model = DeflectionModel(perturbed_calibration(cal, r.samples, i))
+        assert model.parasitic_frequency_hz(8.5) != pytest.approx(setting.omega_par_hz, rel=1e-3)
+        poles = _control_closed_loop_poles(model, _rolled_off_rfc_ss(r.settings[0].at(8.5)), 8.5)
+        verdicts.append(bool(poles.real.max() < 0))
+        if not verdicts[-1]:
+            assert poles.real.max() == pytest.approx(r.max_pole_real[0, i, 0], rel=1e-6)
+    assert verdicts == list(r.stable[0, :, 0])
+    assert 0 < sum(verdicts) < len(verdicts)  # both verdicts occur
 
 
 def test_ppf_is_more_robust_than_rfc_under_the_default_uncertainty(default_study):
