@@ -25,6 +25,7 @@ README = ROOT / "README.md"
 QUICK_IDENT = " --deflections 0 --period 0.2 --periods 2 --drop 1 --settle 0.2 --tolerance 0"
 #: the shortest identification an FRF (two averaged periods) can be estimated from
 FRF_IDENT = " --deflections 0 --period 0.5 --periods 3 --drop 1 --settle 0.2 --tolerance 0"
+LOOP_IDENT = " --deflections 2.8 --period 0.5 --periods 3 --drop 1 --settle 0.2 --tolerance 0"
 
 # command as written in the README -> (plan, command actually run, or None for as written)
 PLANS: dict[str, tuple[str, str | None]] = {
@@ -89,6 +90,21 @@ PLANS: dict[str, tuple[str, str | None]] = {
         "flexhinge-param set /damper_a law:=ppf gain_ratio:=0.51 zeta_c:=0.12 freq_ratio:=1.3 "
         "schedule:=$PWD/sched_a.json && flexhinge-param set /damper_a law:=off",
     ),
+    # the rolled-off RFC tuned on bags: short bags at the one deflection it names, the damper
+    # loops swept to 800 Hz (0.5 s periods: 2 Hz lines, coarser than the 0.25 Hz it advises)
+    "flexhinge-tune --bags out/bags/open_loop_F out/bags/open_loop_V1a out/bags/open_loop_V2a "
+    "--loop-bags out/bags/open_loop_V1a_wide out/bags/open_loop_V2a_wide --law rfc_lp "
+    "--lp-ratio 1.5 2 2.5 3 4 6 --ms-loop mimo --deflections 2.8": (
+        "graph",
+        "rm -rf out/bags && mkdir -p out/bags && for i in F V1a V2a; do flexhinge-ident --input "
+        "$i -o out/bags/open_loop_$i" + LOOP_IDENT + " || exit 1; done && for i in V1a V2a; do "
+        "flexhinge-ident --input $i --f1 800 -o out/bags/open_loop_${i}_wide"
+        + LOOP_IDENT
+        + " || exit 1; done && flexhinge-tune --bags out/bags/open_loop_F out/bags/open_loop_V1a "
+        "out/bags/open_loop_V2a --loop-bags out/bags/open_loop_V1a_wide "
+        "out/bags/open_loop_V2a_wide --law rfc_lp --lp-ratio 1.5 2 2.5 3 4 6 --ms-loop mimo "
+        "--deflections 2.8",
+    ),
     # run3 is a recording killed with SIGKILL, made first
     "flexhinge-bag recover run3": (
         "graph",
@@ -104,7 +120,7 @@ def readme_commands() -> list[str]:
     """Commands of the README's bash blocks, comments stripped, in order."""
     commands = []
     for block in re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S):
-        for line in block.splitlines():
+        for line in re.sub(r"\\\n\s*", "", block).splitlines():  # continued lines joined
             command = line.split("  #")[0].split(" # ")[0].strip()
             if command:
                 commands.append(command)

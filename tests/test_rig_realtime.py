@@ -32,6 +32,7 @@ def test_realtime_plant_paces_holds_and_counts_missing_commands(pacing):
         "plant:max_steps:=0",
     ]
     # damper B is left out: its channel is required, so every step counts a late command
+    created = time.monotonic()  # before the plant: its schedule starts later than this
     with ComposedRig(
         overrides, nodes=("plant", "nominal_holder", "shaker_holder", "damper_a")
     ) as rig:
@@ -49,8 +50,13 @@ def test_realtime_plant_paces_holds_and_counts_missing_commands(pacing):
         rig.stop_background()
         elapsed = time.monotonic() - start_wall
         steps = rig.plant.step - start_step
-    # paced by the wall clock: never faster than real time, and not stalled
-    assert 0.2 * 2000 * elapsed < steps <= 2000 * elapsed + 10
+        total = rig.plant.step
+        since_created = time.monotonic() - created
+    # paced by the wall clock: never ahead of its schedule, and not stalled.  A window may hold
+    # more than 2000 * elapsed steps: the pacing catches up (up to 100 periods) on a backlog it
+    # had at the window's start, so "never ahead" is checked over the whole run
+    assert total <= 2000 * since_created + 1
+    assert 0.2 * 2000 * elapsed < steps
     assert stats and all(s.mode == "realtime" for s in stats)
     last = stats[-1]
     assert last.late_commands >= steps - 10  # v2a never answered
