@@ -651,28 +651,35 @@ def inv_ms_from_response(
 ):
     """``1/Ms`` on given response data ``g_yu`` (2, 2, nf) at ``freq_hz`` (FRD source; no
     refinement between data points).  Returns ``(inv_ms, f_at)`` like :func:`inv_ms_batch`."""
-    _check_law(law)
-    gain = np.atleast_1d(np.asarray(gain, dtype=float))
-    zeta = np.broadcast_to(np.asarray(zeta, dtype=float), gain.shape)
-    wc = np.broadcast_to(np.asarray(wc, dtype=float), gain.shape)
     f = np.asarray(freq_hz, dtype=float)
-    w = 2 * math.pi * f
-    p = gain.size
-    inv_ms = np.empty(p)
-    f_at = np.empty(p)
-    step = max(1, chunk_elements // f.size)
-    for lo in range(0, p, step):
-        hi = min(lo + step, p)
-        cs = gain[lo:hi, None] * law_response(
-            law, zeta[lo:hi, None], wc[lo:hi, None], w[None], omega_lp
-        )
+    inv_ms = np.empty(np.size(gain))
+    f_at = np.empty(np.size(gain))
+    for rows, cs in _law_response_chunks(law, gain, zeta, wc, f, chunk_elements, omega_lp):
         dist = loop_distance(
             loop, cs, g_yu[0, 0][None], g_yu[0, 1][None], g_yu[1, 0][None], g_yu[1, 1][None]
         )
         idx = np.argmin(dist, axis=1)
-        inv_ms[lo:hi] = dist[np.arange(hi - lo), idx]
-        f_at[lo:hi] = f[idx]
+        inv_ms[rows] = dist[np.arange(idx.size), idx]
+        f_at[rows] = f[idx]
     return inv_ms, f_at
+
+
+def _law_response_chunks(law, gain, zeta, wc, freq_hz, chunk_elements, omega_lp):
+    """``(rows, C_s(jw))`` over the points in chunks of about ``chunk_elements`` values: the
+    signed law at every point (rows of the slice) and frequency, for the FRD functions below."""
+    _check_law(law)
+    gain = np.atleast_1d(np.asarray(gain, dtype=float))
+    zeta = np.broadcast_to(np.asarray(zeta, dtype=float), gain.shape)
+    wc = np.broadcast_to(np.asarray(wc, dtype=float), gain.shape)
+    w = 2 * math.pi * np.asarray(freq_hz, dtype=float)
+    step = max(1, chunk_elements // max(w.size, 1))
+    for lo in range(0, gain.size, step):
+        rows = slice(lo, min(lo + step, gain.size))
+        yield (
+            rows,
+            gain[rows, None]
+            * law_response(law, zeta[rows, None], wc[rows, None], w[None], omega_lp),
+        )
 
 
 def nyquist_encirclements(
@@ -698,32 +705,22 @@ def nyquist_encirclements(
     damped mode that the loop drives around ``-1`` gives a large Nyquist circle whose points can
     all stay well away from ``-1`` (measured on the sampled ``rig`` calibration at 2.8 deg:
     ``rfc_lp`` with ``K = 9`` unstable at 150 Hz with ``1/Ms = 0.21`` on the 2x2 loop).  The
-    phase is unwrapped between data lines, so the lines must resolve the modes (1 Hz lines
-    resolve the rig's 0.5 %-damped 150 Hz mode, measured against the pole test).
+    phase is unwrapped between data lines, so the lines must resolve the modes (on the sampled
+    ``rig``, 0.25 Hz lines agree with the pole test; 1 Hz lines misjudge some points).
 
     Returns
     -------
     numpy.ndarray
         (P,) integer counts; 0 where the closed loop is stable.
     """
-    _check_law(law)
-    gain = np.atleast_1d(np.asarray(gain, dtype=float))
-    zeta = np.broadcast_to(np.asarray(zeta, dtype=float), gain.shape)
-    wc = np.broadcast_to(np.asarray(wc, dtype=float), gain.shape)
-    w = 2 * math.pi * np.asarray(freq_hz, dtype=float)
     tr = (g_yu[0, 0] + g_yu[1, 1])[None]
     dd = (g_yu[0, 0] * g_yu[1, 1] - g_yu[0, 1] * g_yu[1, 0])[None]
-    out = np.empty(gain.size, dtype=int)
-    step = max(1, chunk_elements // max(w.size, 1))
-    for lo in range(0, gain.size, step):
-        hi = min(lo + step, gain.size)
-        c = gain[lo:hi, None] * law_response(
-            law, zeta[lo:hi, None], wc[lo:hi, None], w[None], omega_lp
-        )
+    out = np.empty(np.size(gain), dtype=int)
+    for rows, c in _law_response_chunks(law, gain, zeta, wc, freq_hz, chunk_elements, omega_lp):
         det = 1.0 - c * tr + c * c * dd
         # the unwrapped phase's increments: the angle of each line's det over the previous one
         turn = np.angle(det[:, 1:] * det[:, :-1].conj()).sum(axis=1)
-        out[lo:hi] = np.rint(turn / math.pi).astype(int)
+        out[rows] = np.rint(turn / math.pi).astype(int)
     return out
 
 
@@ -758,18 +755,8 @@ def closed_loop_f_z1(
     ``G_zF + c (a1 + c a2) / (1 - c tr(G_yu) + c^2 det(G_yu))`` (the algebraic loop is exact
     here: nothing is assumed about the direct terms).
     """
-    _check_law(law)
-    gain = np.atleast_1d(np.asarray(gain, dtype=float))
-    zeta = np.broadcast_to(np.asarray(zeta, dtype=float), gain.shape)
-    wc = np.broadcast_to(np.asarray(wc, dtype=float), gain.shape)
-    w = 2 * math.pi * np.asarray(freq_hz, dtype=float)
     gzf, a1, a2, tr, dd = (x[None] for x in _f_z1_coefficients(g))
-    out = np.empty((gain.size, w.size), dtype=complex)
-    step = max(1, chunk_elements // max(w.size, 1))
-    for lo in range(0, gain.size, step):
-        hi = min(lo + step, gain.size)
-        c = gain[lo:hi, None] * law_response(
-            law, zeta[lo:hi, None], wc[lo:hi, None], w[None], omega_lp
-        )
-        out[lo:hi] = gzf + c * (a1 + c * a2) / (1.0 - c * (tr - c * dd))
+    out = np.empty((np.size(gain), np.size(freq_hz)), dtype=complex)
+    for rows, c in _law_response_chunks(law, gain, zeta, wc, freq_hz, chunk_elements, omega_lp):
+        out[rows] = gzf + c * (a1 + c * a2) / (1.0 - c * (tr - c * dd))
     return out
