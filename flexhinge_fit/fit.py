@@ -13,9 +13,10 @@ Steps:
 2. The actuator channels are one per input in the file, not per deflection: each input's delay
    is the median of its per-deflection values, and every deflection is fitted again with the
    delays held there (the spread is reported).
-3. The modes are matched across deflections by frequency (the same set at every deflection, as
-   the file requires); the parasitic mode is the one with the largest ``F -> z1`` peak in
-   12-200 Hz.  Each mode's residues ``r[out, in] = c[out] b[in]`` are factored into ``b`` and
+3. The modes are matched across deflections by frequency, residue pattern and strength (the same
+   set at every deflection, as the file requires; a mode not found at every deflection is left
+   out and named in the notes); the parasitic mode is the one with the largest ``F -> z1`` peak
+   in 12-200 Hz. Each mode's residues ``r[out, in] = c[out] b[in]`` are factored into ``b`` and
    ``c`` (rank one), split so that ``|b| = |c|`` on the mode's strongest collocated pair (``F ->
    z1``, ``V1a -> V1b`` or ``V2a -> V2b``: the mass-normalised convention of the shipped files)
    with the same signs at every deflection, so that the plant's PCHIP interpolation between the
@@ -130,34 +131,91 @@ def _parasitic_peak(mode) -> float:
     return r / (2 * mode.damping * w * w) if inside else 0.0
 
 
+MATCH_SHAPE_WEIGHT = 1.0
+"""Weight of the residue-pattern dissimilarity (``1 - cosine``) in the matching cost."""
+MATCH_STRENGTH_WEIGHT = 0.25
+"""Weight of ``|ln|`` of the ratio of the two residue patterns' norms in the matching cost."""
+MATCH_LEAVE_OUT_COST = 0.5
+"""Cost of leaving a mode unmatched: a pair costing more is not the same mode (with identical
+residues, a frequency change of more than a factor ``exp(0.5) = 1.65``)."""
+
+
+def _residue_scale(fits: Mapping[float, DeflectionFit]) -> dict[tuple[str, str], float]:
+    """Channel -> the largest ``|residue|`` any mode has on it at any deflection."""
+    scale: dict[tuple[str, str], float] = {}
+    for fit in fits.values():
+        for mode in fit.modes:
+            for key, r in mode.residues.items():
+                scale[key] = max(scale.get(key, 0.0), abs(r))
+    return scale
+
+
+def _match_cost(a, b, scale: Mapping[tuple[str, str], float]) -> float:
+    """How unlike two modes at two deflections are: ``|ln(f_a / f_b)|``, plus
+    :data:`MATCH_SHAPE_WEIGHT` times ``1 - cosine`` of their residue patterns (``|r| / scale``
+    per channel, over the channels both were measured on), plus :data:`MATCH_STRENGTH_WEIGHT`
+    times ``|ln|`` of the ratio of the patterns' norms.  Same frequency, same channels, same
+    strength: 0.  The shape term keeps a mode the piezo pairs see from being taken for a nearby
+    one only ``F -> z2`` sees; the strength term keeps a noise-level fitting artefact from being
+    taken for a mode with residues a hundred times larger."""
+    keys = [k for k in a.residues if k in b.residues and scale.get(k, 0.0) > 0.0]
+    pa = np.array([abs(a.residues[k]) / scale[k] for k in keys])
+    pb = np.array([abs(b.residues[k]) / scale[k] for k in keys])
+    na, nb = float(np.linalg.norm(pa)), float(np.linalg.norm(pb))
+    cost = abs(math.log(a.frequency_hz / b.frequency_hz))
+    if na == 0.0 or nb == 0.0:
+        return cost + MATCH_SHAPE_WEIGHT + MATCH_STRENGTH_WEIGHT * 10.0
+    shape = 1.0 - float(pa @ pb) / (na * nb)
+    return cost + MATCH_SHAPE_WEIGHT * shape + MATCH_STRENGTH_WEIGHT * abs(math.log(na / nb))
+
+
+def _assign(cost: np.ndarray, leave_out: float) -> list[tuple[int, int]]:
+    """Minimum-cost matching of rows to columns in which any row or column may stay unmatched
+    at ``leave_out`` each (``linear_sum_assignment`` on the matrix padded with one "left out"
+    slot per row and per column)."""
+    n, m = cost.shape
+    big = 1e6
+    padded = np.zeros((n + m, m + n))
+    padded[:n, :m] = cost
+    padded[:n, m:] = np.where(np.eye(n, dtype=bool), leave_out, big)
+    padded[n:, :m] = np.where(np.eye(m, dtype=bool), leave_out, big)
+    rows, cols = linear_sum_assignment(padded)
+    return [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if r < n and c < m]
+
+
 def _match(fits: dict[float, DeflectionFit], notes: list[str]) -> tuple[list[list[int]], int]:
-    """Indices of the same modes at every deflection, dropping extras; and the parasitic group.
+    """Indices of the same modes at every deflection, dropping the rest; and the parasitic group.
 
     The parasitic mode (largest ``F -> z1`` peak in 12-200 Hz) is matched to itself: it moves by
-    a factor of two over the deflections, past other modes.  The others are matched by log
-    frequency (``scipy.optimize.linear_sum_assignment``) to the deflection with fewest modes.
+    a factor of two over the deflections, past other modes.  The others are matched to those of
+    the deflection with fewest modes (``scipy.optimize.linear_sum_assignment``) at the cost of
+    :func:`_match_cost` (frequency, residue pattern and strength).  A mode whose best pair
+    costs more than :data:`MATCH_LEAVE_OUT_COST` stays
+    unmatched; a mode unmatched at any deflection is left out of the file, which needs the same
+    modes everywhere (each is named in ``notes``).
     """
     degs = sorted(fits)
+    scale = _residue_scale(fits)
     par = {d: int(np.argmax([_parasitic_peak(m) for m in fits[d].modes])) for d in degs}
     ref = min(degs, key=lambda d: len(fits[d].modes))
     others = {d: [k for k in range(len(fits[d].modes)) if k != par[d]] for d in degs}
-    order: dict[float, list[int]] = {}
+    found: dict[float, dict[int, int]] = {}
     for d in degs:
         mine, theirs = others[d], others[ref]
-        cost = np.abs(
-            np.log([[fits[d].modes[k].frequency_hz for k in mine]])
-            - np.log([[fits[ref].modes[k].frequency_hz] for k in theirs])
-        )
-        rows, cols = linear_sum_assignment(cost)
-        order[d] = [mine[c] for _, c in sorted(zip(rows, cols, strict=True))]
-        for k in sorted(set(mine) - set(order[d])):
+        here, there = fits[d].modes, fits[ref].modes
+        cost = np.array(
+            [[_match_cost(here[k], there[j], scale) for j in theirs] for k in mine]
+        ).reshape(len(mine), len(theirs))
+        found[d] = {theirs[c]: mine[r] for r, c in _assign(cost, MATCH_LEAVE_OUT_COST)}
+    kept = [j for j in others[ref] if all(j in found[d] for d in degs)]
+    for d in degs:
+        used = {found[d][j] for j in kept}
+        for k in sorted(set(others[d]) - used):
             notes.append(
-                f"{d:g} deg: a mode at {fits[d].modes[k].frequency_hz:.1f} Hz is not found at "
-                f"{ref:g} deg and is left out (the file needs the same modes everywhere)"
+                f"{d:g} deg: the mode at {fits[d].modes[k].frequency_hz:.1f} Hz is not found at "
+                "every deflection and is left out (the file needs the same modes everywhere)"
             )
-    groups = [[par[d] for d in degs]] + [
-        [order[d][j] for d in degs] for j in range(len(others[ref]))
-    ]
+    groups = [[par[d] for d in degs]] + [[found[d][j] for d in degs] for j in kept]
     return groups, 0
 
 
@@ -179,12 +237,7 @@ def _mode_tables(
     fits: dict[float, DeflectionFit], groups: list[list[int]], notes: list[str]
 ) -> tuple[dict[float, list[dict[str, Any]]], int]:
     degs = sorted(fits)
-    scale: dict[tuple[str, str], float] = {}
-    for fit in fits.values():
-        for mode in fit.modes:
-            for key, r in mode.residues.items():
-                scale[key] = max(scale.get(key, 0.0), abs(r))
-
+    scale = _residue_scale(fits)
     parasitic = int(
         np.argmax(
             [sum(_parasitic_peak(fits[d].modes[g[i]]) for i, d in enumerate(degs)) for g in groups]
