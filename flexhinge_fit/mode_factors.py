@@ -25,12 +25,9 @@ peak 28 dB too high, measured on the main job's bags).
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from flexhinge_fit.modal_fit import FittedMode, rank_one
 
@@ -56,17 +53,19 @@ def significant_residues(mode: FittedMode) -> tuple[dict[Key, float], dict[Key, 
 
 
 def blocks(keys: Sequence[Key]) -> list[set[Key]]:
-    """Channels ``(output, input)`` grouped into blocks linked by shared outputs or inputs
-    (``scipy.sparse.csgraph.connected_components`` on the output-input graph)."""
-    nodes = sorted({"o:" + o for o, _ in keys} | {"i:" + i for _, i in keys})
-    index = {n: k for k, n in enumerate(nodes)}
-    rows = [index["o:" + o] for o, _ in keys]
-    cols = [index["i:" + i] for _, i in keys]
-    graph = coo_matrix((np.ones(len(keys)), (rows, cols)), shape=(len(nodes), len(nodes)))
-    _, label = connected_components(graph, directed=False)
-    groups: dict[int, set[Key]] = {}
-    for key, row in zip(keys, rows, strict=True):
-        groups.setdefault(int(label[row]), set()).add(key)
+    """Channels ``(output, input)`` grouped into blocks linked by shared outputs or inputs."""
+    parent: dict[str, str] = {}
+
+    def root(node: str) -> str:
+        while parent.setdefault(node, node) != node:
+            node = parent[node]
+        return node
+
+    for out, inp in keys:
+        parent[root("o:" + out)] = root("i:" + inp)
+    groups: dict[str, set[Key]] = {}
+    for key in keys:
+        groups.setdefault(root("i:" + key[1]), set()).add(key)
     return sorted(groups.values(), key=lambda g: sorted(g))
 
 
@@ -82,15 +81,17 @@ def _borrow_links(
 ) -> bool:
     """Add the cross entries between ``parts`` from ``source``'s factors (weak: sigma = value)."""
     c_src, b_src = source
-    out_block = {o: k for k, block in enumerate(parts) for o, _ in block}
-    in_block = {i: k for k, block in enumerate(parts) for _, i in block}
     added = False
-    for (out, ko), (inp, ki) in itertools.product(out_block.items(), in_block.items()):
-        value = c_src.get(out, 0.0) * b_src.get(inp, 0.0)
-        if ko != ki and value != 0.0 and (out, inp) not in residues:
-            residues[(out, inp)] = value
-            sigma[(out, inp)] = abs(value)
-            added = True
+    for k, block in enumerate(parts):
+        outs = {o for o, _ in block}
+        for other in parts[:k] + parts[k + 1 :]:
+            for out in outs:
+                for inp in {i for _, i in other}:
+                    value = c_src.get(out, 0.0) * b_src.get(inp, 0.0)
+                    if value != 0.0 and (out, inp) not in residues:
+                        residues[(out, inp)] = value
+                        sigma[(out, inp)] = abs(value)
+                        added = True
     return added
 
 
