@@ -41,7 +41,7 @@ from scipy.optimize import linear_sum_assignment
 
 from flexhinge_fit.calibration_toml import calibration_text
 from flexhinge_fit.measurements import FitDataError, Measurements
-from flexhinge_fit.modal_fit import DeflectionFit, FixedMode, fit_deflection, rank_one
+from flexhinge_fit.modal_fit import DeflectionFit, FittedMode, FixedMode, fit_deflection, rank_one
 from flexhinge_fit.sampled_basis import PADE_ORDER
 
 __all__ = ["FittedCalibration", "fit_calibration"]
@@ -150,7 +150,7 @@ def _residue_scale(fits: Mapping[float, DeflectionFit]) -> dict[tuple[str, str],
     return scale
 
 
-def _match_cost(a, b, scale: Mapping[tuple[str, str], float]) -> float:
+def _match_cost(a: FittedMode, b: FittedMode, scale: Mapping[tuple[str, str], float]) -> float:
     """How unlike two modes at two deflections are: ``|ln(f_a / f_b)|``, plus
     :data:`MATCH_SHAPE_WEIGHT` times ``1 - cosine`` of their residue patterns (``|r| / scale``
     per channel, over the channels both were measured on), plus :data:`MATCH_STRENGTH_WEIGHT`
@@ -183,16 +183,15 @@ def _assign(cost: np.ndarray, leave_out: float) -> list[tuple[int, int]]:
     return [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if r < n and c < m]
 
 
-def _match(fits: dict[float, DeflectionFit], notes: list[str]) -> tuple[list[list[int]], int]:
-    """Indices of the same modes at every deflection, dropping the rest; and the parasitic group.
+def _match(fits: dict[float, DeflectionFit], notes: list[str]) -> list[list[int]]:
+    """Indices of the same modes at every deflection, dropping the rest; the parasitic group first.
 
     The parasitic mode (largest ``F -> z1`` peak in 12-200 Hz) is matched to itself: it moves by
     a factor of two over the deflections, past other modes.  The others are matched to those of
     the deflection with fewest modes (``scipy.optimize.linear_sum_assignment``) at the cost of
-    :func:`_match_cost` (frequency, residue pattern and strength).  A mode whose best pair
-    costs more than :data:`MATCH_LEAVE_OUT_COST` stays
-    unmatched; a mode unmatched at any deflection is left out of the file, which needs the same
-    modes everywhere (each is named in ``notes``).
+    :func:`_match_cost` (frequency, residue pattern and strength).  A mode whose best pair costs
+    more than :data:`MATCH_LEAVE_OUT_COST` stays unmatched; a mode unmatched at any deflection is
+    left out of the file, which needs the same modes everywhere (each is named in ``notes``).
     """
     degs = sorted(fits)
     scale = _residue_scale(fits)
@@ -215,8 +214,7 @@ def _match(fits: dict[float, DeflectionFit], notes: list[str]) -> tuple[list[lis
                 f"{d:g} deg: the mode at {fits[d].modes[k].frequency_hz:.1f} Hz is not found at "
                 "every deflection and is left out (the file needs the same modes everywhere)"
             )
-    groups = [[par[d] for d in degs]] + [[found[d][j] for d in degs] for j in kept]
-    return groups, 0
+    return [[par[d] for d in degs]] + [[found[d][j] for d in degs] for j in kept]
 
 
 def _balance(
@@ -235,7 +233,7 @@ def _balance(
 
 def _mode_tables(
     fits: dict[float, DeflectionFit], groups: list[list[int]], notes: list[str]
-) -> tuple[dict[float, list[dict[str, Any]]], int]:
+) -> dict[float, list[dict[str, Any]]]:
     degs = sorted(fits)
     scale = _residue_scale(fits)
     parasitic = int(
@@ -273,7 +271,7 @@ def _mode_tables(
                     "c": c,
                 }
             )
-    return tables, parasitic
+    return tables
 
 
 def fit_calibration(
@@ -336,7 +334,7 @@ def fit_calibration(
         k: (min(first[d].delays_s[k] for d in degs), max(first[d].delays_s[k] for d in degs))
         for k in inputs
     }
-    groups, _ = _match(first, notes)
+    groups = _match(first, notes)
     second = {}
     for i, d in enumerate(degs):
         initial = [
@@ -346,7 +344,7 @@ def fit_calibration(
             d, measurements.channels[d], fs, fixed_modes=fixed[d], delays_s=delays, initial=initial
         )
     identity = [[j] * len(degs) for j in range(len(groups))]
-    tables, _ = _mode_tables(second, identity, notes)
+    tables = _mode_tables(second, identity, notes)
     document = _document(
         name, prior_model, measurements, second, tables, fixed, delays, band, notes
     )
