@@ -41,7 +41,8 @@ from scipy.optimize import linear_sum_assignment
 
 from flexhinge_fit.calibration_toml import calibration_text
 from flexhinge_fit.measurements import FitDataError, Measurements
-from flexhinge_fit.modal_fit import DeflectionFit, FittedMode, FixedMode, fit_deflection, rank_one
+from flexhinge_fit.modal_fit import DeflectionFit, FittedMode, FixedMode, fit_deflection
+from flexhinge_fit.mode_factors import mode_factors
 from flexhinge_fit.sampled_basis import PADE_ORDER
 
 __all__ = ["FittedCalibration", "fit_calibration"]
@@ -258,10 +259,10 @@ def _mode_tables(
             while name in names:
                 name += "_"
         names.add(name)
-        for i, d in enumerate(degs):
-            mode = fits[d].modes[group[i]]
-            c, b = rank_one(mode.residues, mode.residue_sigma, OUTPUTS, INPUTS)
-            c, b = _balance(c, b, pair)
+        modes = {d: fits[d].modes[group[i]] for i, d in enumerate(degs)}
+        factors = mode_factors(modes, OUTPUTS, INPUTS, name, notes)
+        for d, mode in modes.items():
+            c, b = _balance(*factors[d], pair)
             tables[d].append(
                 {
                     "name": name,

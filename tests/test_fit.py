@@ -132,7 +132,7 @@ def test_holdout_check_predicts_the_middle_deflection(rig_bags, tmp_path):
     # measured at 5.7 deg: the rig's 36.7 Hz; gm hardly moves with the deflection
     assert quantities["omega_par_hz"]["measured"] == pytest.approx(36.7, rel=0.01)
     # the held-out errors are what the check reports (a prediction, no bound is promised):
-    # measured here 5.5 % for gm at 5.7 deg from fits at 0 and 8.5 deg
+    # measured here 1.2 % for gm at 5.7 deg from fits at 0 and 8.5 deg
     print("held-out gm relative error", quantities["gm_ppf"]["relative_error"])
     (tmp_path / "report.md").write_text("# a report\n")
     (tmp_path / "report.json").write_text('{"table_1": []}')

@@ -47,7 +47,10 @@ def test_bringup_with_foxglove_starts_the_bridge_and_stops_it_with_the_graph():
     try:
         # the graph of the bring-up is built (its plant runs) before the viewer looks at it
         assert bridge.wait_for_output("[plant]: plant '", timeout_s=120.0), bridge.output
-        steps = _run(scenario())
+        try:
+            steps = _run(scenario())
+        except TimeoutError as error:  # what the bring-up printed, not only that it was quiet
+            raise AssertionError(f"{error}; the bring-up printed:\n{bridge.output}") from error
     finally:
         output = bridge.stop()
     assert steps == sorted(steps) and steps[-1] > 0
