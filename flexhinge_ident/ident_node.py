@@ -1,9 +1,9 @@
 """Identification node: chirps on one plant input at a list of deflections, recorded in one bag.
 
-The node is a lockstep participant for its excitation: it answers every sensor sample ``k`` with an
-``Excitation`` stamped ``step = k`` (zero except during a chirp), answers a re-sent sample with
-the answer it already gave, and, while it runs, has the plant wait for it (``excitation`` is added
-to the plant's ``required_commands`` through its parameter service).  So a run in lockstep is
+The node is a lockstep participant for its excitation: while it runs, it has the plant wait for it
+(``excitation`` is added to the plant's ``required_commands`` through its parameter service) and
+answers every sensor sample ``k`` with an ``Excitation`` stamped ``step = k`` (zero except during a
+chirp), a re-sent sample with the answer it already gave.  So a run in lockstep is
 deterministic: the chirp, the setpoint moves and the recording are tied to plant steps.
 
 One run:
@@ -58,7 +58,7 @@ from std_msgs.msg import String
 from flexhinge_ident import ident_topics
 from flexhinge_ident.bag_writer import BagWriter
 from flexhinge_ident.chirp import EXCITATION_FIELDS, ChirpError
-from flexhinge_ident.ident_phases import ACTIVE, Phase, check_transition
+from flexhinge_ident.ident_phases import ACTIVE, ANSWERING, Phase, check_transition
 from flexhinge_ident.ident_sequence import IdentSequence
 from flexhinge_ident.params import (
     IDENT_READ_ONLY,
@@ -151,6 +151,7 @@ class IdentNode(Node):
         self._last_step = -1
         self._last_answer = b""
         self._held: tuple[int, int, int] | None = None  # sample waiting for a setpoint move
+        self._seen: tuple[int, int, int] | None = None  # last sample before answering began
         self._tail_left = -1
         self._started_wall = time.monotonic()
         self._run_wall = 0.0
@@ -434,6 +435,8 @@ class IdentNode(Node):
             return
         self._enter(Phase.SYNC)
         self._sync_deadline = time.monotonic() + _REQUEST_TIMEOUT_S
+        if self._seen is not None:
+            self._answer(*self._seen, 0.0)  # the plant may be waiting at that sample already
 
     def _start_recording(self, from_step: int) -> None:
         self.recorder.start(self.writer, from_step=from_step)
@@ -507,6 +510,9 @@ class IdentNode(Node):
             return
         if self._held is not None:
             return  # waiting for a setpoint move to be applied before answering
+        if self.state not in ANSWERING:
+            self._seen = (sec, nanosec, step)
+            return
         if self.state == Phase.SYNC and status & SensorSample.STATUS_WAITS_FOR_EXCITATION:
             self._start_recording(from_step=step)  # the plant is paced by this node from here
             self._run()

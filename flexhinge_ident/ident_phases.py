@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import enum
 
-__all__ = ["ACTIVE", "TRANSITIONS", "Phase", "check_transition"]
+__all__ = ["ACTIVE", "ANSWERING", "TRANSITIONS", "Phase", "check_transition"]
 
 
 class Phase(enum.StrEnum):
@@ -50,6 +50,9 @@ class Phase(enum.StrEnum):
 
 #: phases in which the rig has (or may have) been changed by the run
 ACTIVE = frozenset({Phase.SNAPSHOT, Phase.CONFIGURE, Phase.SYNC, Phase.RUN, Phase.TAIL})
+#: phases in which the node answers the plant's samples: from when the plant waits for its
+#: excitation until the restore has taken it out (answers before would only load the plant)
+ANSWERING = frozenset({Phase.SYNC, Phase.RUN, Phase.TAIL, Phase.RESTORE})
 
 TRANSITIONS: dict[Phase, frozenset[Phase]] = {
     Phase.WAIT_GRAPH: frozenset({Phase.SNAPSHOT, Phase.RESTORE, Phase.FAILED}),

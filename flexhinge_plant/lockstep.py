@@ -6,6 +6,12 @@ step may advance.  A channel whose command does not arrive within the timeout is
 current step arrives from it again.  Only the time the plant itself was running counts: a plant
 process starved by its host (its watchdog checks far apart) does not blame the channels whose
 commands wait, unread, in its queue.
+
+A channel is armed (timed) only by an answer given while it is required.  A participant that
+joins (an identification adding ``excitation``, a recorder adding ``recorder``) gets the longer
+`LockstepGate.join_timeout_s` for its first answer: that answer may wait in a reliable reader
+behind a sample the transport dropped while the plant ran free, until the writer's next
+heartbeat repairs it (Fast DDS: every 3 s by default), far longer than the command timeout.
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ class GateEvent:
     channel: str
     lost: bool
     step: int
+    #: plant running time the channel had been silent when declared lost (0 when it came back)
+    silent_s: float = 0.0
 
 
 @dataclass
@@ -41,6 +49,10 @@ class LockstepGate:
         A gap longer than this between two `expire` checks (which the plant runs periodically)
         means the plant itself was not running; the gap is not counted as silence.  ``None``:
         every second counts.
+    join_timeout_s : float, optional
+        Plant running time a participant (`PARTICIPANTS`) that has just been required may take
+        for its first answer before it is declared lost.  ``None``: it is waited for without a
+        timeout, like every other channel that has not answered yet.
 
     Notes
     -----
@@ -52,6 +64,7 @@ class LockstepGate:
     required: tuple[str, ...]
     timeout_s: float
     stall_after_s: float | None = None
+    join_timeout_s: float | None = None
     step: int = 0
     values: dict[str, float | tuple[float, ...]] = field(default_factory=dict)
     lost: set[str] = field(default_factory=set)
@@ -59,6 +72,7 @@ class LockstepGate:
     _answered: set[str] = field(default_factory=set)
     _opened_at_s: float = 0.0
     _checked_at_s: float | None = None
+    _joining_s: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         unknown = set(self.required) - set(CHANNELS)
@@ -74,12 +88,13 @@ class LockstepGate:
 
         Forgotten means: no longer lost (its diagnostic clears), no longer armed (when it is
         required again, e.g. by the next identification run, the plant waits for its first
-        answer without a timeout, as at start-up), no value held.
+        answer as at start-up, a participant up to `join_timeout_s`), no value held.
         """
         for channel in set(self.required) - set(required):
             self.lost.discard(channel)
             self.armed.discard(channel)
             self.values.pop(channel, None)
+            self._joining_s.pop(channel, None)
         self.required = tuple(required)
 
     def open_step(self, step: int, now_s: float) -> None:
@@ -97,7 +112,9 @@ class LockstepGate:
             return None
         self.values[channel] = value
         self._answered.add(channel)
-        self.armed.add(channel)
+        if channel in self.required:  # an answer nobody waited for does not start the watchdog
+            self.armed.add(channel)
+            self._joining_s.pop(channel, None)
         if channel in self.lost:
             self.lost.discard(channel)
             return GateEvent(channel, lost=False, step=step)
@@ -122,29 +139,45 @@ class LockstepGate:
     def expire(self, now_s: float) -> list[GateEvent]:
         """Declare lost every armed channel silent for longer than the timeout at this step.
 
-        A channel is armed once it has answered any step: until then the plant waits for it
-        without a timeout (the graph is still coming up).  A gap of more than `stall_after_s`
-        since the previous check is the plant's own stall and is not counted.
+        A channel is armed once it has answered a step while required: until then the plant
+        waits for it without a timeout (the graph is still coming up), or, for a participant
+        that joins, for up to `join_timeout_s`.  A gap of more than `stall_after_s` since the
+        previous check is the plant's own stall and is not counted.
         """
         stall_s = self.stall_after_s
-        if (
-            stall_s is not None
-            and self._checked_at_s is not None
-            and now_s - self._checked_at_s > stall_s
-        ):
+        since_s = None if self._checked_at_s is None else now_s - self._checked_at_s
+        stalled = stall_s is not None and since_s is not None and since_s > stall_s
+        if stalled:
             # the plant was not running in between: that stretch is nobody's silence
             stalled_s = now_s - max(self._checked_at_s, self._opened_at_s)
             self._opened_at_s += max(stalled_s, 0.0)
         self._checked_at_s = now_s
-        if now_s - self._opened_at_s < self.timeout_s:
-            return []
-        events = []
+        events = self._expire_joining(0.0 if stalled or since_s is None else since_s)
+        silent_s = now_s - self._opened_at_s
+        if silent_s < self.timeout_s:
+            return events
         for channel in self.waiting_for():
             if channel not in self.armed:
                 continue
             self.lost.add(channel)
             self.values.pop(channel, None)
-            events.append(GateEvent(channel, lost=True, step=self.step))
+            events.append(GateEvent(channel, lost=True, step=self.step, silent_s=silent_s))
+        return events
+
+    def _expire_joining(self, running_s: float) -> list[GateEvent]:
+        """Count ``running_s`` against the participants waited for since they joined."""
+        if self.join_timeout_s is None:
+            return []
+        events = []
+        for channel in self.waiting_for():
+            if channel in self.armed or channel not in PARTICIPANTS:
+                continue
+            waited_s = self._joining_s.get(channel, 0.0) + running_s
+            self._joining_s[channel] = waited_s
+            if waited_s > self.join_timeout_s:
+                del self._joining_s[channel]
+                self.lost.add(channel)
+                events.append(GateEvent(channel, lost=True, step=self.step, silent_s=waited_s))
         return events
 
     def value(self, channel: str, default: float | tuple[float, ...] = 0.0):

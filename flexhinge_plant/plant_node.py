@@ -12,12 +12,13 @@ lockstep (default)
     stamped ``step = k`` is in, then advances one exact ZOH step and publishes sample ``k + 1``.
     Results are bit-for-bit repeatable for a seed.  A sample whose answers are late is re-sent
     (controllers answer a re-sent sample with the command they already computed), and a command
-    channel that was heard once and then stays silent for ``command_timeout_s`` is declared lost
-    (watchdog): its actuator is zeroed, a diagnostic names it, and the loop goes on without it.
-    A silent participant that joined the lockstep (``excitation``: the identification;
-    ``recorder``: ``flexhinge-bag record``, which answers each sample it has written on
-    ``/rig/recorder_ack``, so a recording in another process loses nothing) is dropped from
-    ``required_commands`` instead: the samples stop waiting for it and the diagnostic clears.
+    channel that was heard once while required and then stays silent for ``command_timeout_s``
+    is declared lost (watchdog): its actuator is zeroed, a diagnostic names it, and the loop goes
+    on without it.  A silent participant that joined the lockstep (``excitation``: the
+    identification; ``recorder``: ``flexhinge-bag record``, which answers each sample it has
+    written on ``/rig/recorder_ack``, so a recording in another process loses nothing) is dropped
+    from ``required_commands`` instead: the samples stop waiting for it and the diagnostic
+    clears.  Its first answer after joining may take up to `JOIN_TIMEOUT_S`.
 realtime
     A thread paces the plant on the wall clock.  Each period it applies the latest command of
     every channel; a command that has not answered the previous sample is late: its last value
@@ -69,6 +70,9 @@ COMMAND_TOPICS = {
 _NS_PER_S = 1_000_000_000
 WATCHDOG_PERIOD_S = 0.02  # lockstep: how often the watchdog checks for silent channels
 WATCHDOG_STALL_S = 0.25  # a check this late means the plant itself was starved (not counted)
+#: lockstep: running time a joining participant may take for its first answer: above two of the
+#: 3 s periods in which a reliable Fast DDS writer's heartbeat repairs a sample lost in transport
+JOIN_TIMEOUT_S = 8.0
 _SWITCH_PERIODS = 0.1  # real time: GIL switch interval, in sample periods
 
 
@@ -200,6 +204,7 @@ class PlantNode(Node):
                 settings.required_commands,
                 settings.command_timeout_s,
                 stall_after_s=WATCHDOG_STALL_S,
+                join_timeout_s=JOIN_TIMEOUT_S,
             )
         else:
             self.gate.require(settings.required_commands)
@@ -255,7 +260,7 @@ class PlantNode(Node):
         kept = ",".join(c for c in self.settings.required_commands if c != event.channel)
         result = self.set_parameters([Parameter("required_commands", value=kept)])[0]
         text = (
-            f"{event.channel} silent for {self.settings.command_timeout_s:g} s at step "
+            f"{event.channel} silent for {event.silent_s:.2f} s at step "
             f"{event.step}: dropped from the lockstep (required_commands {kept!r})"
         )
         if not result.successful:  # cannot happen for a subset of valid channels

@@ -89,3 +89,47 @@ def test_a_channel_no_longer_required_is_forgotten_lost_armed_and_value():
     assert gate.expire(100.0) == [] and not gate.ready()
     gate.record("excitation", 2, (0.0, 0.0, 0.0, 0.0))
     assert gate.ready()
+
+
+def test_an_answer_given_before_a_channel_is_required_does_not_start_its_watchdog():
+    """An identification answering before it joins must not be timed from its join on: its first
+    answer after joining may wait in a reader behind a sample the transport dropped."""
+    gate = LockstepGate(("torque",), timeout_s=1.0)
+    gate.open_step(0, 0.0)
+    gate.record("excitation", 0, (0.0, 0.0, 0.0, 0.0))  # not required: nobody waits for it
+    gate.record("torque", 0, 0.5)
+    assert "excitation" not in gate.armed
+    gate.require(("torque", "excitation"))
+    gate.open_step(1, 1.0)
+    gate.record("torque", 1, 0.5)
+    assert gate.expire(100.0) == [] and gate.waiting_for() == ["excitation"]
+    gate.record("excitation", 1, (0.0, 0.0, 0.0, 0.0))
+    assert gate.ready() and "excitation" in gate.armed
+
+
+def test_a_joining_participant_has_the_join_timeout_of_running_time_for_its_first_answer():
+    gate = LockstepGate(("torque",), timeout_s=1.0, stall_after_s=0.25, join_timeout_s=5.0)
+    gate.open_step(0, 0.0)
+    gate.record("torque", 0, 0.5)
+    gate.require(("torque", "recorder"))
+    gate.open_step(1, 0.0)
+    gate.record("torque", 1, 0.5)
+    checks = [0.02 * i for i in range(1, 150)]  # 2.96 s of running time after the first
+    assert all(gate.expire(t) == [] for t in checks)  # far past the command timeout
+    assert gate.expire(10.0) == []  # the plant itself stalled 7 s: not counted
+    more = [10.0 + 0.02 * i for i in range(1, 101)]  # 2 s more: 4.96 s in all
+    assert all(gate.expire(t) == [] for t in more)
+    (event,) = gate.expire(12.1)
+    assert (event.channel, event.lost, event.step) == ("recorder", True, 1)
+    assert abs(event.silent_s - 5.06) < 1e-9
+    assert gate.ready()  # the loop goes on; the plant drops the participant
+
+
+def test_a_command_channel_not_yet_heard_is_waited_for_without_the_join_timeout():
+    """Only participants time out on joining: a controller that has not answered yet is a graph
+    still coming up."""
+    gate = LockstepGate(("torque", "v1a"), timeout_s=1.0, join_timeout_s=5.0)
+    gate.open_step(0, 0.0)
+    gate.record("torque", 0, 0.5)
+    assert all(gate.expire(0.5 * i) == [] for i in range(1, 100))
+    assert gate.waiting_for() == ["v1a"]

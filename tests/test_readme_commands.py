@@ -189,19 +189,21 @@ class Graph:
     def __init__(self, workdir: Path) -> None:
         self.workdir = workdir
         self.proc: subprocess.Popen | None = None
+        self.log = workdir / "bringup.log"  # a file: a pipe nobody reads fills and stalls it
 
     def start(self) -> None:
         if self.proc is not None:
             return
-        self.proc = subprocess.Popen(
-            _shell("exec flexhinge-bringup"),
-            cwd=self.workdir,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=_env(),
-            start_new_session=True,
-        )
+        with self.log.open("w") as log:
+            self.proc = subprocess.Popen(
+                _shell("exec flexhinge-bringup"),
+                cwd=self.workdir,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                text=True,
+                env=_env(),
+                start_new_session=True,
+            )
         deadline = time.monotonic() + 180.0
         while True:  # up once every node answers (the holders are designed at start-up first)
             answered = subprocess.run(
@@ -219,8 +221,9 @@ class Graph:
         if self.proc is None:
             return
         self.proc.send_signal(signal.SIGINT)
-        out, _ = self.proc.communicate(timeout=60)
+        self.proc.wait(timeout=60)
         self.proc = None
+        out = self.log.read_text()
         assert "Traceback" not in out, out
 
 

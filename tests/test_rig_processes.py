@@ -50,15 +50,25 @@ class TruthObserver:
     def step(self) -> int:
         return self.rows[-1][0] if self.rows else -1
 
-    def wait_for_step(self, step: int, timeout_s: float = 120.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while self.step() < step:
-            assert time.monotonic() < deadline, f"plant at step {self.step()}, wanted {step}"
-            time.sleep(0.05)
+    def contiguous_theta_deg(self, after_step: int, n: int, timeout_s: float = 120.0) -> np.ndarray:
+        """theta of the first ``n`` consecutive steps received after ``after_step``, in deg.
 
-    def theta_deg(self, from_step: int, to_step: int) -> np.ndarray:
-        rows = np.array([r for r in self.rows if from_step <= r[0] < to_step])
-        return np.degrees(rows[:, 1])
+        An observer outside the lockstep is not waited for: a free-running plant's publisher
+        keeps `topics.LOCKSTEP_DEPTH` samples for it, and a reader stalled behind a sample lost
+        in transport (until the writer's next heartbeat) misses those it overwrote.  The window
+        is therefore taken where the observer has every sample.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            rows = [r for r in list(self.rows) if r[0] > after_step]
+            start = 0
+            for i in range(1, len(rows)):
+                if rows[i][0] != rows[i - 1][0] + 1:
+                    start = i  # a gap: the run starts afresh
+                elif i - start + 1 == n:
+                    return np.degrees([theta for _, theta in rows[start : i + 1]])
+            assert time.monotonic() < deadline, f"no {n} consecutive steps after {after_step}"
+            time.sleep(0.05)
 
     def close(self) -> None:
         """Stop listening and leave the graph (a node not destroyed stays discoverable)."""
@@ -87,20 +97,14 @@ def test_multiprocess_bring_up_holds_deflections_and_stops_cleanly():
     )
     observer = TruthObserver()
     try:
-        observer.wait_for_step(int(2.5 * FS))
-        k = observer.step()
-        window = observer.theta_deg(k - int(0.5 * FS), k)
-        assert window.size > 0.9 * 0.5 * FS, window.size
+        window = observer.contiguous_theta_deg(int(2.0 * FS), int(0.5 * FS))
         assert abs(window.mean() - 5.7) < 0.005, window.mean()
         client = ParamClient("/nominal_holder", timeout_s=30)
         try:
             assert client.set([("deflection_deg", 8.5)])[0]
         finally:
             client.close()
-        k0 = observer.step()
-        observer.wait_for_step(k0 + int(2.5 * FS))
-        k = observer.step()
-        window = observer.theta_deg(k - int(0.5 * FS), k)
+        window = observer.contiguous_theta_deg(observer.step() + int(2.0 * FS), int(0.5 * FS))
         assert abs(window.mean() - 8.5) < 0.005, window.mean()
     finally:
         observer.close()
