@@ -50,6 +50,12 @@ class TruthObserver:
     def step(self) -> int:
         return self.rows[-1][0] if self.rows else -1
 
+    def wait_for_step(self, step: int, timeout_s: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while self.step() < step:
+            assert time.monotonic() < deadline, f"plant at step {self.step()}, wanted {step}"
+            time.sleep(0.05)
+
     def contiguous_theta_deg(self, after_step: int, n: int, timeout_s: float = 120.0) -> np.ndarray:
         """theta of the first ``n`` consecutive steps received after ``after_step``, in deg.
 
