@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import yaml
@@ -65,6 +66,54 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     return name.strip(), value
 
 
+#: seconds after which a first-contact request with no answer is sent again (`first_contact`)
+FIRST_CONTACT_RETRY_S = 1.0
+
+
+def first_contact(client: Any, spin_until: Callable[[Any, float], None], timeout_s: float) -> bool:
+    """One answered round trip on each parameter service of ``client``'s node.
+
+    ``wait_for_services`` tells that the node's services are there, not that the node has
+    matched this client's response readers: rmw_fastrtps waits 100 ms for that, then drops the
+    response (the node logs "failed to send response (timeout)"), and the request is never
+    answered.  Requests without effect (empty lists) are sent again every
+    `FIRST_CONTACT_RETRY_S` until each service has answered once; later requests are answered.
+
+    Parameters
+    ----------
+    client : rclpy.parameter_client.AsyncParameterClient
+        Client of one node.
+    spin_until : callable
+        ``spin_until(future, timeout_s)``: spins the client's executor until ``future`` is done
+        or ``timeout_s`` has passed.
+    timeout_s : float
+        Time for all four round trips.
+
+    Returns
+    -------
+    bool
+        Whether every service answered within ``timeout_s``.
+    """
+    deadline = time.monotonic() + timeout_s
+    requests = (
+        client.list_parameters,
+        lambda: client.get_parameters([]),
+        lambda: client.describe_parameters([]),
+        lambda: client.set_parameters([]),
+    )
+    for request in requests:
+        future = request()
+        while True:
+            left_s = deadline - time.monotonic()
+            if left_s <= 0:
+                return False
+            spin_until(future, min(FIRST_CONTACT_RETRY_S, left_s))
+            if future.done():
+                break
+            future = request()
+    return True
+
+
 def _to_parameter(name: str, value: Any):
     from rclpy.parameter import Parameter
 
@@ -98,6 +147,12 @@ class ParamClient:
             raise ParamCliError(
                 f"node {self.node_name} did not offer its parameter services within {timeout_s} s"
             )
+        if not first_contact(self._client, self._spin_until, timeout_s):
+            self.close()
+            raise ParamCliError(f"node {self.node_name} did not answer within {timeout_s} s")
+
+    def _spin_until(self, future, timeout_s: float) -> None:
+        self._executor.spin_until_future_complete(future, timeout_sec=timeout_s)
 
     def _wait(self, future):
         self._executor.spin_until_future_complete(future, timeout_sec=self.timeout_s)

@@ -38,8 +38,7 @@ def test_bringup_with_foxglove_starts_the_bridge_and_stops_it_with_the_graph():
     async def scenario():
         client = await FoxgloveClient.connect(bridge.port())
         try:
-            subscription = await client.subscribe("/rig/sensors", timeout_s=60)
-            messages = await client.received(subscription, 3, timeout_s=60)
+            messages = await client.received_on_topic("/rig/sensors", 3, timeout_s=60)
             return [client.decode("/rig/sensors", p).step for _, p in messages]
         finally:
             await client.close()

@@ -25,6 +25,7 @@ from rclpy.parameter import get_parameter_value, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 
 from flexhinge_bringup.bringup import node_command
+from flexhinge_runtime.param_cli import first_contact
 
 NODE = "/damper_a"
 # read-only: the rate and time mode of the loop, and rclpy's own start_type_description_service
@@ -42,6 +43,11 @@ class Client:
         self.executor.add_node(self.node)
         self.client = AsyncParameterClient(self.node, node_name)
         assert self.client.wait_for_services(timeout_sec=60.0), f"{node_name} not up"
+        # services up is not responses deliverable (`first_contact` says why)
+        assert first_contact(self.client, self._spin_until, 60.0), f"{node_name} not answering"
+
+    def _spin_until(self, future, timeout_s: float) -> None:
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout_s)
 
     def wait(self, future):
         self.executor.spin_until_future_complete(future, timeout_sec=30.0)

@@ -146,10 +146,45 @@ class FoxgloveClient:
     async def subscribe(self, topic: str, timeout_s: float = 20.0) -> int:
         """Subscribe to a topic's channel; returns the subscription id."""
         channel = await self.channel(topic, timeout_s)
+        return await self._subscribe_channel(channel["id"])
+
+    async def _subscribe_channel(self, channel_id: int) -> int:
         subscription = self._id()
-        request = {"id": subscription, "channelId": channel["id"]}
+        request = {"id": subscription, "channelId": channel_id}
         await self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [request]}))
         return subscription
+
+    async def received_on_topic(self, topic: str, count: int, timeout_s: float = 20.0) -> list:
+        """The first ``count`` messages of ``topic``, following it as a viewer does.
+
+        A topic that leaves the graph and comes back is unadvertised and advertised again under
+        a new channel id (at a bring-up, discovery can show a topic before its publisher is
+        there for good); a viewer subscribes to each channel the topic gets, and so does this.
+        """
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        subscriptions: dict[int, int] = {}  # channel id -> subscription id
+
+        def collected() -> list:
+            return [m for s in subscriptions.values() for m in self.messages[s]]
+
+        while True:
+            channel = self.channels.get(topic)
+            if channel is not None and channel["id"] not in subscriptions:
+                subscriptions[channel["id"]] = await self._subscribe_channel(channel["id"])
+            if len(collected()) >= count:
+                return collected()
+            left = deadline - loop.time()
+            if left <= 0:
+                raise TimeoutError(
+                    f"no {count} messages on {topic} within {timeout_s} s (channels subscribed: "
+                    f"{sorted(subscriptions)}, received {len(collected())})"
+                )
+            self._changed.clear()
+            try:
+                await asyncio.wait_for(self._changed.wait(), min(left, 0.2))
+            except TimeoutError:
+                pass
 
     async def unsubscribe(self, subscription: int) -> None:
         """End a subscription."""
