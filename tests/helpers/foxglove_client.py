@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import struct
 from collections import defaultdict
 from typing import Any
@@ -158,17 +159,26 @@ class FoxgloveClient:
         """The first ``count`` messages of ``topic``, following it as a viewer does.
 
         A topic that leaves the graph and comes back is unadvertised and advertised again under
-        a new channel id (at a bring-up, discovery can show a topic before its publisher is
-        there for good); a viewer subscribes to each channel the topic gets, and so does this.
+        a new channel id; a viewer subscribes to each channel the topic gets, and so does this.
+        A subscription the server refuses with "Unknown channel ID" although it advertised the
+        channel is sent again: foxglove-sdk can advertise a channel created while the viewer
+        connects before it accepts subscriptions to it (measured at a bring-up, where the graph's
+        sixteen topics appear at once).
         """
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s
         subscriptions: dict[int, int] = {}  # channel id -> subscription id
+        statuses_read = len(self.statuses)
 
         def collected() -> list:
             return [m for s in subscriptions.values() for m in self.messages[s]]
 
         while True:
+            for status in self.statuses[statuses_read:]:
+                refused = re.fullmatch(r"Unknown channel ID: (\d+)", status.get("message", ""))
+                if refused and int(refused.group(1)) in subscriptions:
+                    del subscriptions[int(refused.group(1))]  # subscribed again below
+            statuses_read = len(self.statuses)
             channel = self.channels.get(topic)
             if channel is not None and channel["id"] not in subscriptions:
                 subscriptions[channel["id"]] = await self._subscribe_channel(channel["id"])
