@@ -112,7 +112,8 @@ class LockstepGate:
             return None
         self.values[channel] = value
         self._answered.add(channel)
-        if channel in self.required:  # an answer nobody waited for does not start the watchdog
+        if channel not in self.armed and channel in self.required:
+            # the first answer while required arms it (an answer nobody waited for does not)
             self.armed.add(channel)
             self._joining_s.pop(channel, None)
         if channel in self.lost:

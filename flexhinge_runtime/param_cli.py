@@ -155,7 +155,7 @@ class ParamClient:
         self._executor.spin_until_future_complete(future, timeout_sec=timeout_s)
 
     def _wait(self, future):
-        self._executor.spin_until_future_complete(future, timeout_sec=self.timeout_s)
+        self._spin_until(future, self.timeout_s)
         if not future.done():
             raise ParamCliError(f"node {self.node_name} did not answer within {self.timeout_s} s")
         return future.result()
