@@ -79,6 +79,9 @@ _FIELD_ORDER = ("torque_nm", "force_n", "v1a_v", "v2a_v")
 _REQUEST_TIMEOUT_S = 10.0
 _SNAPSHOT_TIMEOUT_S = 5.0
 _TAIL_S = 0.05
+#: wall time the tail of a tripped run waits for the plant's diagnostic naming the cause (it
+#: travels on /diagnostics, not with the flagged sample, and may arrive after the tail's samples)
+_TRIP_CAUSE_WAIT_S = 2.0
 
 
 class IdentError(RuntimeError):
@@ -136,6 +139,7 @@ class IdentNode(Node):
         )
         #: why the plant tripped during the run ("" while it has not)
         self.trip = ""
+        self._trip_wall = 0.0
         self._plant_fault = ""  # the plant's last reported fault (its diagnostics)
         self.create_subscription(
             DiagnosticArray,
@@ -493,9 +497,15 @@ class IdentNode(Node):
                 if self.trip and self._plant_fault and self.trip.startswith("unknown"):
                     self.trip = self._plant_fault
 
+    def _awaiting_trip_cause(self) -> bool:
+        """The run tripped and the plant's diagnostic has not named the cause yet (for a while)."""
+        unknown = self.trip.startswith("unknown")
+        return unknown and time.monotonic() - self._trip_wall < _TRIP_CAUSE_WAIT_S
+
     def _tripped(self, step: int) -> None:
         """The plant is in fault: no chirp into a tripped rig; record why, end the run."""
         self.trip = self._plant_fault or "unknown (the plant's diagnostics did not say yet)"
+        self._trip_wall = time.monotonic()
         self.get_logger().warning(
             f"the plant tripped at step {step}: {self.trip}; ending the run (the bag keeps why)"
         )
@@ -521,7 +531,7 @@ class IdentNode(Node):
         if self.state != Phase.RUN or self.sequence is None:
             if self.state == Phase.TAIL:
                 self._tail_left -= 1
-                if self._tail_left <= 0:
+                if self._tail_left <= 0 and not self._awaiting_trip_cause():
                     self._enter(Phase.RESTORE)
                     self._finish_recording()
                     self._restore()
