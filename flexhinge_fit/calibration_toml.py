@@ -75,6 +75,7 @@ def calibration_text(document: Mapping[str, Any], header: Sequence[str] = ()) ->
         f"modal_damping = {_num(meta.get('modal_damping', 0.005))}",
         f"symmetric = {'true' if meta.get('symmetric', True) else 'false'}",
         f"parasitic_mode = {_str(meta['parasitic_mode'])}",
+        f"frequency_law = {_str(meta.get('frequency_law', 'pchip'))}",
     ]
     for name, channel in document.get("actuator", {}).items():
         out += ["", *_comment(channel.get("note", "")), f"[actuator.{name}]"]

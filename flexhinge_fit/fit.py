@@ -21,7 +21,12 @@ Steps:
    z1``, ``V1a -> V1b`` or ``V2a -> V2b``: the mass-normalised convention of the shipped files)
    with the same signs at every deflection, so that the plant's PCHIP interpolation between the
    tabulated deflections is smooth.
-4. What the bags cannot show is taken from the prior calibration and marked so: modes outside
+4. Between the tabulated deflections the frequencies follow the support-compliance law by default
+   (``meta.frequency_law = "support_compliance"``: ``1/f**2`` interpolated against
+   ``sin(theta)**2``, :class:`flexhinge_plant.interpolation.SupportComplianceTable`), the physics of
+   a leafspring's support stiffness, rather than a cubic in the deflection; every other parameter
+   is interpolated by the plant's PCHIP.
+5. What the bags cannot show is taken from the prior calibration and marked so: modes outside
    the identified band (e.g. the 0.8 Hz nominal rotation when only 3-950 Hz was excited; they
    enter the fit as known terms), inputs not excited (their actuator channel, their column of
    the feed-through).  Modes inside the band that no measured channel sees are not in the file.
@@ -44,6 +49,7 @@ from flexhinge_fit.measurements import FitDataError, Measurements
 from flexhinge_fit.modal_fit import DeflectionFit, FittedMode, FixedMode, fit_deflection
 from flexhinge_fit.mode_factors import mode_factors
 from flexhinge_fit.sampled_basis import PADE_ORDER
+from flexhinge_plant.interpolation import FREQUENCY_LAWS
 
 __all__ = ["FittedCalibration", "fit_calibration"]
 
@@ -281,6 +287,7 @@ def fit_calibration(
     prior: str | Path = "model",
     name: str = "fitted",
     n_pairs: int = 16,
+    frequency_law: str = "support_compliance",
 ) -> FittedCalibration:
     """Fit a calibration to measured FRFs.
 
@@ -294,6 +301,10 @@ def fit_calibration(
         ``meta.name`` of the fitted calibration.
     n_pairs : int
         Starting pole pairs of the vector fitting.
+    frequency_law : str
+        ``meta.frequency_law`` of the fitted file (one of
+        :data:`flexhinge_plant.interpolation.FREQUENCY_LAWS`); ``"pchip"`` where the file cannot
+        be symmetric (a negative deflection measured), with a note.
 
     Returns
     -------
@@ -349,6 +360,7 @@ def fit_calibration(
     document = _document(
         name, prior_model, measurements, second, tables, fixed, delays, band, notes
     )
+    document["meta"]["frequency_law"] = _frequency_law(frequency_law, document, notes)
     header = _header(name, prior_model.calibration.file, measurements, band, delays)
     return FittedCalibration(
         document, calibration_text(document, header), second, delays, spread, notes
@@ -443,6 +455,15 @@ def _document(name, prior_model, measurements, fits, tables, fixed, delays, band
         "actuator": actuators,
         "deflection": deflections,
     }
+
+
+def _frequency_law(law: str, document: Mapping[str, Any], notes: list[str]) -> str:
+    if law not in FREQUENCY_LAWS:
+        raise ValueError(f"frequency_law must be one of {', '.join(FREQUENCY_LAWS)}, got {law!r}")
+    if law == "support_compliance" and not document["meta"]["symmetric"]:
+        notes.append("frequency law: a negative deflection was measured, so PCHIP, not symmetric")
+        return "pchip"
+    return law
 
 
 def _header(

@@ -1,8 +1,9 @@
 """Held-out check: fit on some deflections, predict the others, compare with what was measured.
 
 :func:`holdout_check` fits a calibration to the measurements at ``fit_deflections`` only, lets
-the plant model interpolate it (PCHIP in the deflection, as the plant does) to each held-out
-deflection and compares its predictions there with the measurements there:
+the plant model interpolate it to each held-out deflection (the frequencies by the fit's
+``frequency_law``, by default a leafspring's support compliance; everything else by PCHIP in the
+deflection, as the plant does) and compares its predictions there with the measurements there:
 
 * ``omega_par_hz``: the model's parasitic frequency vs the ``F -> z1`` peak of the data
   (:func:`flexhinge_tuning.plant_props.omega_par_from_response`);
@@ -22,6 +23,7 @@ The result is plain data (:meth:`HoldoutResult.to_dict`), for a report to render
     {
       "fit_deflections_deg": [0.0, 8.5],
       "predicted_deflections_deg": [2.8, 5.7],
+      "frequency_law": "support_compliance",
       "ppf_point": [0.51, 0.12, 1.3],          # K/gm, zeta_c, omega_c/omega_par
       "rows": [                                 # one per held-out deflection and quantity
         {"deflection_deg": 2.8, "quantity": "omega_par_hz", "unit": "Hz",
@@ -83,6 +85,7 @@ class HoldoutResult:
     fit_deflections_deg: tuple[float, ...]
     predicted_deflections_deg: tuple[float, ...]
     ppf_point: tuple[float, float, float]
+    frequency_law: str = "support_compliance"
     rows: list[HoldoutRow] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
@@ -91,6 +94,7 @@ class HoldoutResult:
             "fit_deflections_deg": list(self.fit_deflections_deg),
             "predicted_deflections_deg": list(self.predicted_deflections_deg),
             "ppf_point": list(self.ppf_point),
+            "frequency_law": self.frequency_law,
             "rows": [
                 dict(asdict(r), error=r.error, relative_error=r.relative_error) for r in self.rows
             ],
@@ -100,7 +104,8 @@ class HoldoutResult:
         """The table as text lines."""
         out = [
             f"held-out check: fitted at {', '.join(f'{d:g}' for d in self.fit_deflections_deg)} "
-            f"deg, predicted at {', '.join(f'{d:g}' for d in self.predicted_deflections_deg)} deg",
+            f"deg, predicted at {', '.join(f'{d:g}' for d in self.predicted_deflections_deg)} deg "
+            f"(frequency law {self.frequency_law})",
             f"{'deg':>5}  {'quantity':<22} {'predicted':>11} {'measured':>11} {'error':>9}",
         ]
         for r in self.rows:
@@ -112,28 +117,42 @@ class HoldoutResult:
         return out
 
 
-def holdout_markdown(result: HoldoutResult, level: int = 2) -> str:
-    """The held-out check as a markdown section (a report's part; nothing computed here)."""
-    fit_at = ", ".join(f"{d:g}" for d in result.fit_deflections_deg)
-    predicted_at = ", ".join(f"{d:g}" for d in result.predicted_deflections_deg)
+def holdout_markdown(results: Sequence[HoldoutResult], level: int = 2) -> str:
+    """Held-out checks as a markdown section, a table per check (a report's part; nothing
+    computed here)."""
+    laws = sorted({r.frequency_law for r in results})
     lines = [
         f"{'#' * level} A model from the bags: held-out check",
         "",
-        f"A calibration fitted to the identification bags at {fit_at} deg only (`flexhinge-fit`, "
-        f"vector fitting), used to predict the rig at {predicted_at} deg, against what the bags "
-        "measured there. These are predictions of the fitted model compared with the emulated "
-        f"rig's own measurements, not with the thesis; PPF at {tuple(result.ppf_point)} "
-        "(K/gm, zeta_c, omega_c/omega_par).",
-        "",
-        "| deg | quantity | predicted | measured | error |",
-        "| --- | --- | --- | --- | --- |",
+        "Calibrations fitted (`flexhinge-fit`, vector fitting) to the identification bags at some "
+        "deflections only, used to predict the rig at the others, against what the bags measured "
+        "there. These are predictions of a fitted model compared with the emulated rig's own "
+        "measurements, not with the thesis. Between the fitted deflections the frequencies "
+        f"follow `{'`, `'.join(laws)}`"
+        + (
+            " (`support_compliance`: 1/f^2 against sin^2(theta), a leafspring's support "
+            "compliance); everything else is interpolated by PCHIP in the deflection."
+            if "support_compliance" in laws
+            else " (PCHIP in the deflection, like everything else)."
+        ),
     ]
-    for r in result.rows:
-        rel = f" ({100 * r.relative_error:+.1f} %)" if r.unit in ("Hz", "V/V") else ""
-        lines.append(
-            f"| {r.deflection_deg:g} | {r.quantity} [{r.unit}] | {r.predicted:.4g} | "
-            f"{r.measured:.4g} | {r.error:+.3g}{rel} |"
-        )
+    for result in results:
+        fit_at = ", ".join(f"{d:g}" for d in result.fit_deflections_deg)
+        predicted_at = ", ".join(f"{d:g}" for d in result.predicted_deflections_deg)
+        lines += [
+            "",
+            f"Fitted at {fit_at} deg, predicted at {predicted_at} deg; PPF at "
+            f"{tuple(result.ppf_point)} (K/gm, zeta_c, omega_c/omega_par):",
+            "",
+            "| deg | quantity | predicted | measured | error |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        for r in result.rows:
+            rel = f" ({100 * r.relative_error:+.1f} %)" if r.unit in ("Hz", "V/V") else ""
+            lines.append(
+                f"| {r.deflection_deg:g} | {r.quantity} [{r.unit}] | {r.predicted:.4g} | "
+                f"{r.measured:.4g} | {r.error:+.3g}{rel} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -188,6 +207,7 @@ def holdout_check(
     *,
     prior: str = "model",
     ppf_point: tuple[float, float, float] = PPF_POINT,
+    frequency_law: str = "support_compliance",
 ) -> HoldoutResult:
     """Fit at ``fit_deflections_deg``, predict every other measured deflection.
 
@@ -201,6 +221,9 @@ def holdout_check(
         Prior calibration (see :func:`flexhinge_fit.fit.fit_calibration`).
     ppf_point : tuple of float
         ``(K/gm, zeta_c, omega_c/omega_par)`` of the PPF loop compared.
+    frequency_law : str
+        How the fitted calibration interpolates its frequencies (see
+        :func:`flexhinge_fit.fit.fit_calibration`).
 
     Returns
     -------
@@ -237,9 +260,17 @@ def holdout_check(
             "--hold-out needs at least one deflection to fit and one to predict (bags have "
             f"{', '.join(f'{h:g}' for h in have)} deg)"
         )
-    fitted = fit_calibration(measurements.subset(fit_degs), prior=prior, name="held_out").model()
+    fitted_calibration = fit_calibration(
+        measurements.subset(fit_degs), prior=prior, name="held_out", frequency_law=frequency_law
+    )
+    fitted = fitted_calibration.model()
     fs = measurements.sample_rate_hz
-    result = HoldoutResult(tuple(fit_degs), tuple(held), tuple(ppf_point))
+    result = HoldoutResult(
+        tuple(fit_degs),
+        tuple(held),
+        tuple(ppf_point),
+        fitted_calibration.document["meta"]["frequency_law"],
+    )
     lo, hi = fitted.deflection_range_deg
     for deg in held:
         chans = measurements.channels[deg]

@@ -22,6 +22,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from flexhinge_plant.interpolation import FREQUENCY_LAWS
+
 INPUT_NAMES: tuple[str, ...] = ("M", "F", "V1a", "V2a")
 """Plant inputs: torque on the nominal stage (N*m), shaker force (N), piezo actuator voltages."""
 
@@ -33,7 +35,15 @@ MAX_DELAY_S = 0.01
 MAX_PADE_ORDER = 6
 
 _TOP_KEYS = {"meta", "actuator", "common_mode", "deflection"}
-_META_KEYS = {"name", "description", "source", "modal_damping", "symmetric", "parasitic_mode"}
+_META_KEYS = {
+    "name",
+    "description",
+    "source",
+    "modal_damping",
+    "symmetric",
+    "parasitic_mode",
+    "frequency_law",
+}
 _ACTUATOR_KEYS = {"lowpass_hz", "lowpass_order", "lowpass_damping", "delay_s", "pade_order", "note"}
 _MODE_KEYS = {"name", "frequency_hz", "damping", "b", "c", "note"}
 _DEFLECTION_KEYS = {"deflection_deg", "note", "mode", "feedthrough"}
@@ -76,6 +86,11 @@ class Meta:
         are tabulated and the table is mirrored.
     parasitic_mode : str
         Name of the mode of interest (the parasitic out-of-plane z mode).
+    frequency_law : str
+        How the modal frequencies are interpolated between tabulated deflections: ``"pchip"``
+        (like every other parameter) or ``"support_compliance"`` (``1/f**2`` against
+        ``sin(theta)**2``, :class:`flexhinge_plant.interpolation.SupportComplianceTable`; needs
+        ``symmetric``).
     """
 
     name: str
@@ -84,6 +99,7 @@ class Meta:
     modal_damping: float
     symmetric: bool
     parasitic_mode: str
+    frequency_law: str = "pchip"
 
 
 @dataclass(frozen=True)
@@ -432,7 +448,20 @@ class _Parser:
             ),
             symmetric=self.boolean(raw, "symmetric", "meta.symmetric", default=True),
             parasitic_mode=self.text(raw, "parasitic_mode", "meta.parasitic_mode"),
+            frequency_law=self.frequency_law(raw),
         )
+
+    def frequency_law(self, raw: dict[str, Any]) -> str:
+        law = self.text(raw, "frequency_law", "meta.frequency_law", default="pchip")
+        if law not in FREQUENCY_LAWS:
+            raise self.fail(
+                "meta.frequency_law", f"must be one of {', '.join(FREQUENCY_LAWS)}, got {law!r}"
+            )
+        if law == "support_compliance" and not raw.get("symmetric", True):
+            raise self.fail(
+                "meta.frequency_law", "'support_compliance' needs meta.symmetric = true"
+            )
+        return law
 
     def actuators(self, raw: dict[str, Any]) -> tuple[ActuatorChannel, ...]:
         self.keys(raw, INPUT_NAMES, "actuator")

@@ -5,7 +5,8 @@ Inputs ``u = [M, F, V1a, V2a]`` (N*m, N, V, V), outputs ``y = [theta, z1, z2, V1
 
 ``G(s) = (sum_i c_i b_i^T / (s^2 + 2 zeta_i w_i s + w_i^2) + D) diag(H_k(s))``
 
-with the modal parameters interpolated (PCHIP, in deflection) between tabulated deflections and
+with the modal parameters interpolated (PCHIP, in deflection) between tabulated deflections (the
+frequencies optionally by the support-compliance law, ``meta.frequency_law``) and
 ``H_k`` the actuator-channel dynamics of input ``k``.
 
 State vector (the same meaning at every deflection, so a running plant can change the angle
@@ -33,7 +34,7 @@ from flexhinge_plant.calibration import (
     Deflection,
     load_calibration,
 )
-from flexhinge_plant.interpolation import DeflectionTable
+from flexhinge_plant.interpolation import DeflectionTable, SupportComplianceTable
 
 __all__ = ["DeflectionModel", "ModalParameters", "named_state_space"]
 
@@ -112,6 +113,13 @@ class DeflectionModel:
             what=f"calibration {self.name!r}",
         )
         freqs = np.array([[mo.frequency_hz for mo in d.modes] for d in calibration.deflections])
+        self._frequency_law = (
+            SupportComplianceTable(
+                calibration.deflection_deg, freqs, what=f"calibration {self.name!r}"
+            )
+            if calibration.meta.frequency_law == "support_compliance"
+            else None
+        )
         self._w_ref = 2 * math.pi * np.exp(np.mean(np.log(freqs), axis=0))
         # Actuator-channel realisations (deflection independent).
         self._act = [channel_state_space(ch) for ch in calibration.actuators]
@@ -182,7 +190,7 @@ class DeflectionModel:
         m, ni, no = self._m, len(INPUT_NAMES), len(OUTPUT_NAMES)
         parts = np.split(vec, np.cumsum(self._sizes)[:-1])
         arrays = [
-            parts[0],
+            parts[0] if self._frequency_law is None else self._frequency_law(deflection_deg),
             parts[1],
             parts[2].reshape(m, ni),
             parts[3].reshape(no, m),

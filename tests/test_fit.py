@@ -120,26 +120,16 @@ def test_holdout_check_predicts_the_middle_deflection(rig_bags, tmp_path):
     from flexhinge_fit import holdout_check, load_measurements
 
     measurements = load_measurements(rig_bags)
-    result = holdout_check(measurements, [0.0, 8.5])
-    data = json.loads(json.dumps(result.to_dict()))
-    assert data["fit_deflections_deg"] == [0.0, 8.5]
-    assert data["predicted_deflections_deg"] == [5.7]
-    quantities = {row["quantity"]: row for row in data["rows"]}
-    assert set(quantities) == {"omega_par_hz", "peak_f_z1_db", "gm_ppf", "ppf_peak_reduction_db"}
-    for row in data["rows"]:
-        assert math.isfinite(row["predicted"]) and math.isfinite(row["measured"])
-        assert row["error"] == pytest.approx(row["predicted"] - row["measured"])
-    # measured at 5.7 deg: the rig's 36.7 Hz; gm hardly moves with the deflection
-    assert quantities["omega_par_hz"]["measured"] == pytest.approx(36.7, rel=0.01)
-    # the held-out errors are what the check reports (a prediction, no bound is promised):
-    # measured here 1.2 % for gm at 5.7 deg from fits at 0 and 8.5 deg
-    print("held-out gm relative error", quantities["gm_ppf"]["relative_error"])
+    pchip = holdout_check(measurements, [0.0, 8.5], frequency_law="pchip").to_dict()
+    assert pchip["frequency_law"] == "pchip"
     (tmp_path / "report.md").write_text("# a report\n")
     (tmp_path / "report.json").write_text('{"table_1": []}')
     done = _run_fit(
         *map(str, rig_bags),
         "--hold-out",
         "5.7",
+        "--hold-out",
+        "0",
         "--json",
         str(tmp_path / "h.json"),
         "--report",
@@ -147,15 +137,40 @@ def test_holdout_check_predicts_the_middle_deflection(rig_bags, tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert "held-out check: fitted at 0, 8.5 deg, predicted at 5.7 deg" in done.stdout
-    assert json.loads((tmp_path / "h.json").read_text())["predicted_deflections_deg"] == [5.7]
-    report = json.loads((tmp_path / "report.json").read_text())
-    rows = report["model_update"]["holdout"]["rows"]
-    assert report["table_1"] == [] and [(r["deflection_deg"], r["quantity"]) for r in rows] == [
-        (r["deflection_deg"], r["quantity"]) for r in data["rows"]
+    assert "held-out check: fitted at 5.7, 8.5 deg, predicted at 0 deg" in done.stdout
+    checks = json.loads((tmp_path / "h.json").read_text())
+    assert [c["predicted_deflections_deg"] for c in checks] == [[5.7], [0.0]]
+    law = checks[0]
+    assert law["fit_deflections_deg"] == [0.0, 8.5] and law["frequency_law"] == "support_compliance"
+    for check in (pchip, law):
+        quantities = {row["quantity"]: row for row in check["rows"]}
+        assert set(quantities) == {
+            "omega_par_hz",
+            "peak_f_z1_db",
+            "gm_ppf",
+            "ppf_peak_reduction_db",
+        }
+        for row in check["rows"]:
+            assert math.isfinite(row["predicted"]) and math.isfinite(row["measured"])
+            assert row["error"] == pytest.approx(row["predicted"] - row["measured"])
+        # measured at 5.7 deg: the rig's 36.7 Hz
+        assert quantities["omega_par_hz"]["measured"] == pytest.approx(36.7, rel=0.01)
+        print(
+            check["frequency_law"], [(r["quantity"], round(r["error"], 3)) for r in check["rows"]]
+        )
+    # the support-compliance law predicts the rig's parasitic frequency between 0 and 8.5 deg
+    # better than a cubic in the deflection (measured: +5 % against +21 %)
+    errors = [
+        abs(next(r for r in c["rows"] if r["quantity"] == "omega_par_hz")["relative_error"])
+        for c in (law, pchip)
     ]
+    assert errors[0] < errors[1] / 2
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["table_1"] == []
+    assert [c["rows"] for c in report["model_update"]["holdout"]] == [c["rows"] for c in checks]
     md = (tmp_path / "report.md").read_text()
     assert md.startswith("# a report\n") and "## A model from the bags: held-out check" in md
-    assert md.count("| 5.7 | ") == 4
+    assert md.count("| 5.7 | ") == 4 and md.count("| 0 | ") == 4
 
 
 @pytest.mark.timeout(1800)
