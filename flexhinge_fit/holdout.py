@@ -117,6 +117,13 @@ class HoldoutResult:
         return out
 
 
+_LAW_TEXT = {
+    "support_compliance": "a leafspring's support compliance (`support_compliance`: 1/f^2 "
+    "interpolated against sin^2(theta))",
+    "pchip": "PCHIP in the deflection (`pchip`)",
+}
+
+
 def holdout_markdown(results: Sequence[HoldoutResult], level: int = 2) -> str:
     """Held-out checks as a markdown section, a table per check (a report's part; nothing
     computed here)."""
@@ -128,13 +135,8 @@ def holdout_markdown(results: Sequence[HoldoutResult], level: int = 2) -> str:
         "deflections only, used to predict the rig at the others, against what the bags measured "
         "there. These are predictions of a fitted model compared with the emulated rig's own "
         "measurements, not with the thesis. Between the fitted deflections the frequencies "
-        f"follow `{'`, `'.join(laws)}`"
-        + (
-            " (`support_compliance`: 1/f^2 against sin^2(theta), a leafspring's support "
-            "compliance); everything else is interpolated by PCHIP in the deflection."
-            if "support_compliance" in laws
-            else " (PCHIP in the deflection, like everything else)."
-        ),
+        f"follow {' / '.join(_LAW_TEXT[law] for law in laws)}; everything else is interpolated "
+        "by PCHIP in the deflection.",
     ]
     for result in results:
         fit_at = ", ".join(f"{d:g}" for d in result.fit_deflections_deg)
