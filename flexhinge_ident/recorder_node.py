@@ -362,6 +362,10 @@ class LockstepMembership:
     plant's ``required_commands`` (when the plant runs in lockstep); `leave` takes it out again.
     A recorder killed with SIGKILL is dropped by the plant after its ``command_timeout_s``.
 
+    A plant not found within ``find_timeout_s`` (none running yet, or its services not yet
+    discovered on a loaded host) does not end the search: the recorder records alongside
+    meanwhile, says so, and joins when the plant appears.
+
     Parameters
     ----------
     node : rclpy.node.Node
@@ -370,9 +374,10 @@ class LockstepMembership:
         Name of the plant node.
     on_settled : callable
         Called once the recorder has joined, or knows that it records alongside (no plant
-        within ``find_timeout_s``, a plant in real time, a refusal).
+        within ``find_timeout_s``, a plant in real time, a refusal); called again when a
+        recorder that was recording alongside joins (it must then acknowledge its samples).
     find_timeout_s : float
-        Wall time to wait for the plant's parameter services.
+        Wall time to wait for the plant's parameter services before recording alongside.
     """
 
     CHANNEL = "recorder"
@@ -386,7 +391,9 @@ class LockstepMembership:
     ) -> None:
         self.node = node
         self.on_settled = on_settled
+        self._find_timeout_s = find_timeout_s
         self._find_deadline = time.monotonic() + find_timeout_s
+        self._alongside = False
         self.plant_node = plant_node if plant_node.startswith("/") else "/" + plant_node
         self.client = AsyncParameterClient(node, self.plant_node)
         ack = topics.RECORDER_ACK
@@ -401,6 +408,11 @@ class LockstepMembership:
 
     def acknowledge(self, step: int) -> None:
         """Tell the plant that sample ``step`` is written."""
+        if self._alongside:  # the first sample acknowledged after recording alongside
+            self._alongside = False
+            self.node.get_logger().info(
+                f"acknowledging from sample {step} on: from there the bag has every sample"
+            )
         self._ack.data = step
         self._publisher.publish(self._ack)
 
@@ -414,8 +426,14 @@ class LockstepMembership:
         if self._leaving:
             return
         if not self.client.services_are_ready():
-            if time.monotonic() > self._find_deadline:
-                self._settle()  # no plant: record alongside whatever publishes
+            if not self._alongside and time.monotonic() > self._find_deadline:
+                # no plant yet: record alongside whatever publishes, and go on looking
+                self._alongside = True
+                self.node.get_logger().info(
+                    f"no {self.plant_node} found within {self._find_timeout_s:g} s: recording "
+                    "what is published, and joining its lockstep when it appears"
+                )
+                self.on_settled()
             return
         self.node.destroy_timer(self._timer)
         self._timer = None
@@ -521,11 +539,15 @@ class RecorderNode(Node):
             self._start()
 
     def _start(self) -> None:
-        if self._closed or self.recorder is not None:
+        if self._closed:
             return
-        s = self.params.settings
-        self.recorder = BagRecorder(self, s)
-        if self.membership is not None and self.membership.joined:
+        joined = self.membership is not None and self.membership.joined
+        if self.recorder is not None:  # recording alongside until now, joined since
+            if joined:
+                self.recorder.on_sample_written = self.membership.acknowledge
+            return
+        self.recorder = BagRecorder(self, self.params.settings)
+        if joined:
             self.recorder.on_sample_written = self.membership.acknowledge
         self.recorder.start(self.writer)
         self.get_logger().info(

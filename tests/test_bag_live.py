@@ -10,6 +10,7 @@ included.  The bag is read with rosbags.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import time
 
@@ -82,3 +83,45 @@ def test_recording_a_running_lockstep_graph_loses_nothing_and_stops_promptly(tmp
     assert final and " 0 dropped" in final[-1], recorder.lines[-3:]
     n = len(set(steps["/rig/sensors"]))
     print(f"{signal.Signals(sig).name}: {n} consecutive samples, stopped in {took_s:.2f} s")
+
+
+def test_a_recorder_started_before_the_graph_joins_its_lockstep_when_the_plant_appears(tmp_path):
+    """Started with no plant (or one not yet discovered on a loaded host), the recorder records
+    alongside, then joins: from then on a stall loses nothing."""
+    bag = tmp_path / "early"
+    recorder = Child(["record", "-o", str(bag), "--progress", "0.2"], sigint=True)
+    graph = None
+    try:
+        _wait_line(recorder, "found within 3 s: recording what is published", 30.0)
+        graph = Running([*GRAPHS["composed"], "--ros-args", "-p", "plant:command_timeout_s:=10.0"])
+        _wait_line(recorder, "acknowledging from sample", 60.0)
+        time.sleep(2.0)
+        recorder.proc.send_signal(signal.SIGSTOP)
+        time.sleep(3.0)
+        recorder.proc.send_signal(signal.SIGCONT)
+        time.sleep(2.0)
+        os.killpg(recorder.proc.pid, signal.SIGINT)
+        code = recorder.finish(timeout_s=10.0)
+    finally:
+        if graph is not None:
+            graph.stop(signal.SIGTERM)
+        if recorder.proc.poll() is None:
+            recorder.proc.kill()
+    assert code == 0, recorder.lines[-5:]
+    assert_silent(recorder.lines)
+    (line,) = [line for line in recorder.lines if "acknowledging from sample" in line]
+    first = int(re.search(r"from sample (\d+)", line).group(1))
+    steps = _steps(bag)
+    assert set(steps) == set(STEPPED), steps.keys()
+    for topic, recorded in steps.items():
+        unique = sorted({s for s in recorded if s >= first})
+        gaps = [(a, b) for a, b in zip(unique, unique[1:], strict=False) if b != a + 1]
+        assert len(unique) > 1000 and not gaps, (topic, len(unique), gaps[:5])
+
+
+def _wait_line(child: Child, text: str, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not any(text in line for line in child.lines):
+        assert child.proc.poll() is None, child.lines[-5:]
+        assert time.monotonic() < deadline, (text, child.lines[-5:])
+        time.sleep(0.1)
