@@ -15,7 +15,8 @@ number of periods; after every complete period of the periodic chirp it asks an
    transient is then below the noise and the coherence test takes over), are dropped; after
    ``max_transient_periods`` the judge keeps anyway.
 2. **Coherence.**  Over the last ``kept_periods`` periods (segment = one period, rectangular
-   window: leakage free in steady state) the H1 coherence of every claimed channel must reach
+   window: leakage free in steady state) the H1 coherence between the excitation as played and
+   every claimed channel (`COHERENCE_REFERENCE`, named in the verdict) must reach
    ``coherence_min`` on every excited bin of the band (`band_coherence`; bins whose input level
    is below ``min_input_level`` of the largest are not excited and not judged).  H1 coherence from
    one average is 1 whatever the data, and from two it is strongly biased upwards, so the judge
@@ -56,6 +57,11 @@ __all__ = [
 STALL_GAIN = 0.01
 #: Bins named in a verdict that misses its target (the lowest coherence first).
 WORST_BINS_LISTED = 5
+#: What the claimed coherence is between: the excitation as played (``/rig/excitation``) and
+#: each claimed output.  An H1 estimate from the applied input (``/rig/applied``: the excitation
+#: plus the holders' commands, what `flexhinge_tuning.bag_frd` estimates from) has a coherence
+#: within about 1e-3 of it on the rig's partially open loops, on either side.
+COHERENCE_REFERENCE = "excitation"
 
 
 @dataclass(frozen=True)
@@ -276,6 +282,7 @@ class Verdict:
                 "channels": list(t.channels),
                 "band_hz": list(t.band_hz),
                 "coherence_min": t.coherence_min,
+                "reference": COHERENCE_REFERENCE,
             },
             "coherence_met": self.met,
             "coherence_min_by_channel": self.coherence_min_by_channel,

@@ -21,8 +21,8 @@ BAND_HZ = (10.0, 200.0)
 TARGET = 0.95
 
 
-def _read(bag) -> tuple[list[dict], dict, dict]:
-    definitions, applied, sensors = [], {}, {}
+def _read(bag) -> tuple[list[dict], dict, dict, dict]:
+    definitions, applied, excitation, sensors = [], {}, {}, {}
     with AnyReader([bag], default_typestore=get_typestore(Stores.EMPTY)) as reader:
         custom = dict(reader.readers[0].storage.metadata.custom or {})
         for connection, _, data in reader.messages():
@@ -31,18 +31,21 @@ def _read(bag) -> tuple[list[dict], dict, dict]:
                 definitions.append(json.loads(msg.data))
             elif connection.topic == "/rig/applied":
                 applied.setdefault(int(msg.step), float(msg.force_n))
+            elif connection.topic == "/rig/excitation":
+                excitation.setdefault(int(msg.step), float(msg.force_n))
             elif connection.topic == "/rig/sensors":
                 sensors.setdefault(int(msg.step), float(msg.z1_m))
     assert json.loads(custom["excitation_definitions"]) == definitions
-    return definitions, applied, sensors
+    return definitions, applied, excitation, sensors
 
 
-def _coherence(d: dict, applied: dict, sensors: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Coherence over the kept periods, from the bag's samples (u: applied F over step k; y: the
-    sample latched at the end of it), on the claimed band's excited bins."""
+def _coherence(d: dict, inputs: dict, sensors: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Coherence over the kept periods, from the bag's samples (u: the input at step k, applied
+    F or the excitation; y: the sample latched at the end of it), on the claimed band's excited
+    bins."""
     n, start = d["period_samples"], d["start_step"]
     first, stop = start + d["drop_periods"] * n, start + d["n_periods"] * n
-    u = np.array([applied[k] for k in range(first, stop)])
+    u = np.array([inputs[k] for k in range(first, stop)])
     y = np.array([sensors[k + 1] for k in range(first, stop)])
     f, coh = scipy.signal.coherence(
         u, y, fs=d["sample_rate_hz"], window="boxcar", nperseg=n, noverlap=0, detrend=False
@@ -81,7 +84,7 @@ def test_measured_mode_meets_the_coherence_target_on_f_z1_at_5_7_and_8_5_deg(tmp
         while ident.state not in ("done", "failed") and time.monotonic() < deadline:
             rig.executor.spin_once(timeout_sec=0.05)
         assert ident.state == "done", ident.failure
-    definitions, applied, sensors = _read(bag)
+    definitions, applied, excitation, sensors = _read(bag)
     assert [d["deflection_deg"] for d in definitions] == list(DEFLECTIONS)
     for d in definitions:
         q = d["quality"]
@@ -90,16 +93,20 @@ def test_measured_mode_meets_the_coherence_target_on_f_z1_at_5_7_and_8_5_deg(tmp
             "channels": ["z1"],
             "band_hz": list(BAND_HZ),
             "coherence_min": TARGET,
+            "reference": "excitation",
         }
         assert d["band_hz"] == list(BAND_HZ) and d["sweep_f0_hz"] < 10.0
         assert d["f1_effective_hz"] >= 220.0  # swept 10 % beyond the claimed band
         assert q["kept_periods"] == 4 == d["n_periods"] - d["drop_periods"]
         assert d["amplitude"] == 0.463 * q["amplitude_factor"]
-        freq, coh = _coherence(d, applied, sensors)
+        freq, coh = _coherence(d, excitation, sensors)
         assert freq.min() == BAND_HZ[0] and freq.max() == BAND_HZ[1]
-        # the bag's claim is what the samples say: the node judged against the chirp it played,
-        # the bag holds the applied force (the shaker holder's command added), hence 1e-3
-        assert abs(coh.min() - q["coherence_min_by_channel"]["z1"]) < 1e-3
+        # the bag's claim is what its samples say: coherence between the excitation it played
+        # and z1, as named in the claim
+        assert coh.min() == pytest.approx(q["coherence_min_by_channel"]["z1"], abs=1e-9)
+        # and what an FRF from the applied force (the shaker holder's command added) has
+        _, coh_applied = _coherence(d, applied, sensors)
+        assert abs(coh_applied.min() - coh.min()) < 1e-3
         if q["coherence_met"]:
             assert coh.min() >= TARGET, (d["deflection_deg"], freq[np.argmin(coh)], coh.min())
             assert q["worst_bins"] == []
