@@ -1,4 +1,5 @@
-"""Test-wide ROS environment: this host only, and a domain of its own for every test run."""
+"""Test-wide ROS environment: this host only, and a domain of its own for every test run (and
+for every pytest-xdist worker of it)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,11 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 if "FLEXHINGE_TEST_DOMAIN_ID" not in os.environ:
     # Parallel test runs on one machine must never see each other's nodes.
     os.environ["FLEXHINGE_TEST_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
-os.environ["ROS_DOMAIN_ID"] = os.environ["FLEXHINGE_TEST_DOMAIN_ID"]
+# pytest-xdist workers (gw0, gw1, ...) each take a domain of their own, next to the run's.
+_worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+_domain = (int(os.environ["FLEXHINGE_TEST_DOMAIN_ID"]) + int(_worker[2:]) - 1) % 101 + 1
+os.environ["FLEXHINGE_TEST_DOMAIN_ID"] = str(_domain)
+os.environ["ROS_DOMAIN_ID"] = str(_domain)
 # The venv is the ROS prefix of the pip wheels: ament_index lookups must search it.
 _prefix = sys.prefix
 _ament = os.environ.get("AMENT_PREFIX_PATH", "")
