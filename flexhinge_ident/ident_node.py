@@ -156,6 +156,8 @@ class IdentNode(Node):
         self._last_answer = b""
         self._held: tuple[int, int, int] | None = None  # sample waiting for a setpoint move
         self._seen: tuple[int, int, int] | None = None  # last sample before answering began
+        # samples received in SYNC: (count, flagged count, last step), for the failure message
+        self._sync_seen = [0, 0, -1]
         self._tail_left = -1
         self._started_wall = time.monotonic()
         self._run_wall = 0.0
@@ -266,9 +268,11 @@ class IdentNode(Node):
         elif self.state == Phase.SNAPSHOT and now > self._snapshot_deadline:
             self._snapshot_done(timed_out=True)
         elif self.state == Phase.SYNC and now > self._sync_deadline:
+            n, flagged, last = self._sync_seen
             self._fail(
                 f"no sample flagged STATUS_WAITS_FOR_EXCITATION within {_REQUEST_TIMEOUT_S:g} s "
-                "of adding 'excitation' to the plant's required_commands (is the plant paused?)"
+                "of adding 'excitation' to the plant's required_commands (is the plant paused?); "
+                f"{n} samples received meanwhile, {flagged} flagged, the last of step {last}"
             )
 
     def _graph_missing(self) -> list[str]:
@@ -515,15 +519,20 @@ class IdentNode(Node):
     def _on_sample(self, data: bytes) -> None:
         sec, nanosec, step, status, *outputs = self._sensor_codec.decode(data)
         theta = outputs[0]
-        if step == self._last_step:
+        flagged = bool(status & SensorSample.STATUS_WAITS_FOR_EXCITATION)
+        if self.state == Phase.SYNC:
+            self._sync_seen = [self._sync_seen[0] + 1, self._sync_seen[1] + flagged, step]
+        if step == self._last_step and not (self.state == Phase.SYNC and flagged):
             self._publish_excitation(self._last_answer)  # re-sent sample: same answer
             return
+        # (a flagged sample answered before in SYNC: the plant still waits there, so that answer
+        # did not count; the run starts at it, and the run's answer is what the plant gets)
         if self._held is not None:
             return  # waiting for a setpoint move to be applied before answering
         if self.state not in ANSWERING:
             self._seen = (sec, nanosec, step)
             return
-        if self.state == Phase.SYNC and status & SensorSample.STATUS_WAITS_FOR_EXCITATION:
+        if self.state == Phase.SYNC and flagged:
             self._start_recording(from_step=step)  # the plant is paced by this node from here
             self._run()
         if self.state == Phase.RUN and status & SensorSample.STATUS_FAULT:
