@@ -4,9 +4,9 @@
    (the emulated hardware; the stage holders are designed on it too).
 2. Identify in partially open loop (holders on, dampers off) at 0 / 2.8 / 5.7 / 8.5 deg: a
    periodic chirp on F (the thesis' 100 mA on the voice coil), one on V1a and one on M; one bag
-   each.  With ``--coherence 0.95`` the open-loop runs are in measured mode (`MEASURED`): they
-   drop periods until the response has settled, keep four, and raise the amplitude until the
-   coherence of the claimed channel (F -> z1, V1a -> V1b, M -> theta) is at least 0.95 over
+   each.  With ``--coherence 0.95`` (the command's default) the open-loop runs are in measured
+   mode (`MEASURED`): they drop periods until the response has settled, keep four, and raise the
+   amplitude until the coherence of the claimed channel (F -> z1, V1a -> V1b, M -> theta) is at least 0.95 over
    10-200 Hz, or say in the bag's excitation definition that it was not.
 3. From the bags: FRFs with coherence (H1 over the chirp periods), omega_par (the F -> z1 peak)
    and gm (the PPF gain margin of the leafspring-A loop, 1/G_V1a->V1b(0) extrapolated from the
@@ -492,9 +492,9 @@ def build_parser() -> OneLineParser:
     parser.add_argument(
         "--coherence",
         type=number("coherence", 0.0, low=0.0, high=1.0, high_open=True),
-        default=0.0,
+        default=MEASURED["coherence_target"],
         help="open-loop identification in measured mode with this coherence target over "
-        "10-200 Hz, e.g. 0.95 (default 0: fixed --periods, one dropped)",
+        f"10-200 Hz (default {MEASURED['coherence_target']:g}; 0: fixed --periods, one dropped)",
     )
     return parser
 
