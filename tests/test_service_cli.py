@@ -7,6 +7,7 @@ import sys
 import time
 
 import pytest
+from rclpy.parameter import Parameter
 from rig_harness import ComposedRig
 
 from flexhinge_runtime.param_cli import ParamClient
@@ -48,7 +49,19 @@ def test_reset_fault_from_the_command_line(running_rig) -> None:
     nothing = _cli("call", "/plant/reset_fault")
     assert nothing.returncode == 0, nothing.stderr
     assert nothing.stdout.splitlines() == ["success: True", "message: no fault"]
-    assert client.set([("theta_trip_deg", 0.1)])[0]  # the angle is already beyond: trip
+
+    # the angle is already beyond 0.1 deg: the next step trips, and the plant holds there, so
+    # the cause persists (running on, the unheld stage would swing through 0 deg, where a reset
+    # is rightly accepted)
+    def trip_and_hold():
+        plant = rig.plant
+        limits = [
+            Parameter("theta_trip_deg", value=0.1),
+            Parameter("max_steps", value=plant.step + 1),
+        ]
+        return plant.set_parameters_atomically(limits)
+
+    assert rig.call_in_loop(trip_and_hold).successful
     _wait_for(lambda: bool(rig.plant.fault))
     assert "theta" in rig.plant.fault
     refused = _cli("call", "/plant/reset_fault", "std_srvs/srv/Trigger")
@@ -62,6 +75,7 @@ def test_reset_fault_from_the_command_line(running_rig) -> None:
     assert cleared.stdout.splitlines()[0] == "success: True"
     assert "fault cleared (was: " in cleared.stdout
     assert rig.plant.fault == ""
+    rig.set("plant", max_steps=0)  # running on for the next test
 
 
 @pytest.mark.parametrize(
