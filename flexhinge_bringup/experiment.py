@@ -6,8 +6,8 @@
    periodic chirp on F (the thesis' 100 mA on the voice coil), one on V1a and one on M; one bag
    each.  With ``--coherence 0.95`` (the command's default) the open-loop runs are in measured
    mode (`MEASURED`): they drop periods until the response has settled, keep four, and raise the
-   amplitude until the coherence of the claimed channel (F -> z1, V1a -> V1b, M -> theta) is at least 0.95 over
-   10-200 Hz, or say in the bag's excitation definition that it was not.
+   amplitude until the coherence of the claimed channel (F -> z1, V1a -> V1b, M -> theta) is at
+   least 0.95 over 10-200 Hz, or say in the bag's excitation definition that it was not.
 3. From the bags: FRFs with coherence (H1 over the chirp periods), omega_par (the F -> z1 peak)
    and gm (the PPF gain margin of the leafspring-A loop, 1/G_V1a->V1b(0) extrapolated from the
    data) per deflection.
