@@ -20,6 +20,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from flexhinge_plant.interpolation import FREQUENCY_LAWS
+
 
 def _deflections(text: str) -> list[float]:
     try:
@@ -62,7 +64,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--frequency-law",
-        choices=("support_compliance", "pchip"),
+        choices=FREQUENCY_LAWS,
         default="support_compliance",
         help="how the fitted frequencies are interpolated between deflections: 1/f^2 against "
         "sin^2(theta), a leafspring's support compliance (default), or PCHIP in the deflection",

@@ -157,7 +157,7 @@ class IdentNode(Node):
         self._held: tuple[int, int, int] | None = None  # sample waiting for a setpoint move
         self._seen: tuple[int, int, int] | None = None  # last sample before answering began
         # samples received in SYNC: (count, flagged count, last step), for the failure message
-        self._sync_seen = [0, 0, -1]
+        self._sync_seen = (0, 0, -1)
         self._tail_left = -1
         self._started_wall = time.monotonic()
         self._run_wall = 0.0
@@ -521,12 +521,12 @@ class IdentNode(Node):
         theta = outputs[0]
         flagged = bool(status & SensorSample.STATUS_WAITS_FOR_EXCITATION)
         if self.state == Phase.SYNC:
-            self._sync_seen = [self._sync_seen[0] + 1, self._sync_seen[1] + flagged, step]
+            self._sync_seen = (self._sync_seen[0] + 1, self._sync_seen[1] + flagged, step)
+        # a re-sent sample gets the same answer; but one answered in SYNC and now flagged means
+        # the plant still waits there (that answer did not count): the run starts at it
         if step == self._last_step and not (self.state == Phase.SYNC and flagged):
-            self._publish_excitation(self._last_answer)  # re-sent sample: same answer
+            self._publish_excitation(self._last_answer)
             return
-        # (a flagged sample answered before in SYNC: the plant still waits there, so that answer
-        # did not count; the run starts at it, and the run's answer is what the plant gets)
         if self._held is not None:
             return  # waiting for a setpoint move to be applied before answering
         if self.state not in ANSWERING:

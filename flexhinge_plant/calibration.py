@@ -434,6 +434,7 @@ class _Parser:
 
     def meta(self, raw: dict[str, Any]) -> Meta:
         self.keys(raw, _META_KEYS, "meta")
+        symmetric = self.boolean(raw, "symmetric", "meta.symmetric", default=True)
         return Meta(
             name=self.text(raw, "name", "meta.name"),
             description=self.text(raw, "description", "meta.description", default=""),
@@ -446,18 +447,18 @@ class _Parser:
                 gt=0.0,
                 lt=1.0,
             ),
-            symmetric=self.boolean(raw, "symmetric", "meta.symmetric", default=True),
+            symmetric=symmetric,
             parasitic_mode=self.text(raw, "parasitic_mode", "meta.parasitic_mode"),
-            frequency_law=self.frequency_law(raw),
+            frequency_law=self.frequency_law(raw, symmetric),
         )
 
-    def frequency_law(self, raw: dict[str, Any]) -> str:
+    def frequency_law(self, raw: dict[str, Any], symmetric: bool) -> str:
         law = self.text(raw, "frequency_law", "meta.frequency_law", default="pchip")
         if law not in FREQUENCY_LAWS:
             raise self.fail(
                 "meta.frequency_law", f"must be one of {', '.join(FREQUENCY_LAWS)}, got {law!r}"
             )
-        if law == "support_compliance" and not raw.get("symmetric", True):
+        if law == "support_compliance" and not symmetric:
             raise self.fail(
                 "meta.frequency_law", "'support_compliance' needs meta.symmetric = true"
             )

@@ -113,7 +113,7 @@ class DeflectionModel:
             what=f"calibration {self.name!r}",
         )
         freqs = np.array([[mo.frequency_hz for mo in d.modes] for d in calibration.deflections])
-        self._frequency_law = (
+        self._frequency_table = (
             SupportComplianceTable(
                 calibration.deflection_deg, freqs, what=f"calibration {self.name!r}"
             )
@@ -190,7 +190,7 @@ class DeflectionModel:
         m, ni, no = self._m, len(INPUT_NAMES), len(OUTPUT_NAMES)
         parts = np.split(vec, np.cumsum(self._sizes)[:-1])
         arrays = [
-            parts[0] if self._frequency_law is None else self._frequency_law(deflection_deg),
+            parts[0] if self._frequency_table is None else self._frequency_table(deflection_deg),
             parts[1],
             parts[2].reshape(m, ni),
             parts[3].reshape(no, m),
