@@ -109,3 +109,10 @@ def test_frfs_from_the_example_bag_and_clear_errors_for_bags_that_lack_topics(tm
     record.definitions.clear()
     with pytest.raises(TuningInputError, match="not an identification bag"):
         frf_at_each_deflection(record, 2000.0)
+
+
+def test_the_command_identifies_its_open_loop_in_measured_mode_by_default():
+    from flexhinge_bringup.experiment import MEASURED, build_parser
+
+    assert build_parser().parse_args([]).coherence == MEASURED["coherence_target"] == 0.95
+    assert build_parser().parse_args(["--coherence", "0"]).coherence == 0.0
