@@ -33,6 +33,8 @@ class GateEvent:
     step: int
     #: plant running time the channel had been silent when declared lost (0 when it came back)
     silent_s: float = 0.0
+    #: answers it gave meanwhile stamped for another step, and the last such stamp
+    off_step: tuple[int, int] = (0, 0)
 
 
 @dataclass
@@ -69,6 +71,8 @@ class LockstepGate:
     values: dict[str, float | tuple[float, ...]] = field(default_factory=dict)
     lost: set[str] = field(default_factory=set)
     armed: set[str] = field(default_factory=set)
+    #: channel -> (answers stamped for another step since the current one opened, the last stamp)
+    off_step: dict[str, tuple[int, int]] = field(default_factory=dict)
     _answered: set[str] = field(default_factory=set)
     _opened_at_s: float = 0.0
     _checked_at_s: float | None = None
@@ -102,13 +106,19 @@ class LockstepGate:
         self.step = step
         self._answered.clear()
         self._opened_at_s = now_s
+        if self.off_step:
+            self.off_step.clear()
 
     def record(self, channel: str, step: int, value: float | tuple[float, ...]) -> GateEvent | None:
         """Take a command stamped for ``step``; stale or future ones are ignored.
 
-        Returns a `GateEvent` when a lost channel comes back.
+        Returns a `GateEvent` when a lost channel comes back.  An answer for another step is
+        counted in `off_step` (a channel that answers, but late or early, is not silent: the
+        diagnostic of a lost channel says so).
         """
         if step != self.step:
+            count, _ = self.off_step.get(channel, (0, 0))
+            self.off_step[channel] = (count + 1, step)
             return None
         self.values[channel] = value
         self._answered.add(channel)
@@ -162,7 +172,8 @@ class LockstepGate:
                 continue
             self.lost.add(channel)
             self.values.pop(channel, None)
-            events.append(GateEvent(channel, lost=True, step=self.step, silent_s=silent_s))
+            off = self.off_step.get(channel, (0, 0))
+            events.append(GateEvent(channel, True, self.step, silent_s, off))
         return events
 
     def _expire_joining(self, running_s: float) -> list[GateEvent]:
@@ -178,7 +189,8 @@ class LockstepGate:
             if waited_s > self.join_timeout_s:
                 del self._joining_s[channel]
                 self.lost.add(channel)
-                events.append(GateEvent(channel, lost=True, step=self.step, silent_s=waited_s))
+                off = self.off_step.get(channel, (0, 0))
+                events.append(GateEvent(channel, True, self.step, waited_s, off))
         return events
 
     def value(self, channel: str, default: float | tuple[float, ...] = 0.0):

@@ -243,7 +243,10 @@ class PlantNode(Node):
             self._drop_participant(event)
             return
         if event.lost:
-            text = f"command channel {event.channel} lost at step {event.step}: actuator zeroed"
+            text = (
+                f"command channel {event.channel} lost at step {event.step}{_off_step(event)}: "
+                "actuator zeroed"
+            )
             self.get_logger().error(text)
         else:
             text = f"command channel {event.channel} back at step {event.step}"
@@ -260,8 +263,8 @@ class PlantNode(Node):
         kept = ",".join(c for c in self.settings.required_commands if c != event.channel)
         result = self.set_parameters([Parameter("required_commands", value=kept)])[0]
         text = (
-            f"{event.channel} silent for {event.silent_s:.2f} s at step "
-            f"{event.step}: dropped from the lockstep (required_commands {kept!r})"
+            f"{event.channel} silent for {event.silent_s:.2f} s at step {event.step}"
+            f"{_off_step(event)}: dropped from the lockstep (required_commands {kept!r})"
         )
         if not result.successful:  # cannot happen for a subset of valid channels
             text += f"; not applied: {result.reason}"
@@ -525,6 +528,14 @@ class PlantNode(Node):
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+
+
+def _off_step(event: GateEvent) -> str:
+    """What a lost channel did send meanwhile, for its diagnostic ("" if nothing)."""
+    count, last = event.off_step
+    if not count:
+        return ""
+    return f" ({count} answers for other steps meanwhile, the last for step {last})"
 
 
 def _reduce_timer_slack() -> None:

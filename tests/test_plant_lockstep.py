@@ -38,6 +38,23 @@ def test_the_watchdog_zeroes_an_armed_silent_channel_and_readmits_it():
     assert back is not None and not back.lost and gate.value("v1a") == 4.0
 
 
+def test_a_lost_channel_says_what_it_sent_for_other_steps():
+    """A channel that answers, but for the wrong step (a backlog), is told apart from a silent
+    one: the event counts its off-step answers and names the last stamp."""
+    gate = LockstepGate(("torque", "v1a"), timeout_s=0.5)
+    gate.open_step(0, now_s=0.0)
+    gate.record("torque", 0, 1.0)
+    gate.record("v1a", 0, 1.0)
+    gate.open_step(1, now_s=1.0)
+    gate.record("torque", 1, 1.0)
+    for stale in (0, 0, 0):
+        gate.record("v1a", stale, 2.0)
+    [event] = gate.expire(1.6)
+    assert (event.channel, event.off_step) == ("v1a", (3, 0))
+    gate.open_step(2, now_s=1.6)  # a new step forgets them
+    assert gate.off_step == {}
+
+
 def test_a_stall_of_the_plant_itself_is_nobodys_silence():
     """Commands queued while the plant was starved are read after its watchdog check: the
     stretch between two checks far apart does not count towards a channel's timeout."""

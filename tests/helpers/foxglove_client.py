@@ -6,6 +6,13 @@ for message data and service calls) and shares no code with the bridge.  The sub
 ``foxglove.websocket.v1`` (the same messages under a new name).
 
 Decoding uses ``mcap_ros2``'s dynamic CDR decoder built from the advertised schema text only.
+
+A subscription the server refuses with "Unknown channel ID" although it advertised the channel is
+sent again under the same id, as a careful viewer does: foxglove-sdk 0.30 queues a channel's
+advertisement to a connected viewer before it records the channel as advertised to it, so a
+viewer that subscribes at once can be refused (seen for the first viewer of a bridge still
+creating its channels, in 2 of 63 fresh bridges on a loaded machine).  The channels advertised
+on connection are recorded before the server reads anything from the viewer: never refused.
 """
 
 from __future__ import annotations
@@ -46,6 +53,9 @@ class FoxgloveClient:
         self.statuses: list[dict] = []
         self.parameter_updates: list[dict] = []
         self.messages: dict[int, list[tuple[int, bytes]]] = defaultdict(list)  # sub id -> data
+        self.subscriptions: dict[int, int] = {}  # subscription id -> channel id
+        self.resubscribed = 0  # subscriptions sent again after a refusal (see the module doc)
+        self._sending: set[asyncio.Task] = set()
         self._pending: dict[str, asyncio.Future] = {}
         self._calls: dict[int, asyncio.Future] = {}
         self._next_id = 0
@@ -118,6 +128,9 @@ class FoxgloveClient:
             self.services = {n: s for n, s in self.services.items() if s["id"] not in gone}
         elif op == "status":
             self.statuses.append(message)
+            refused = re.fullmatch(r"Unknown channel ID: (\d+)", message.get("message", ""))
+            if refused:
+                self._subscribe_again(int(refused.group(1)))
         elif op == "parameterValues":
             future = self._pending.pop(message.get("id", ""), None)
             if future is not None:
@@ -151,34 +164,41 @@ class FoxgloveClient:
 
     async def _subscribe_channel(self, channel_id: int) -> int:
         subscription = self._id()
+        self.subscriptions[subscription] = channel_id
+        await self._send_subscribe(subscription, channel_id)
+        return subscription
+
+    async def _send_subscribe(self, subscription: int, channel_id: int) -> None:
         request = {"id": subscription, "channelId": channel_id}
         await self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [request]}))
-        return subscription
+
+    def _subscribe_again(self, channel_id: int) -> None:
+        """A subscription to ``channel_id`` was refused: send it again if the channel is still
+        advertised (a refused id was never registered, so it is free)."""
+        if all(c["id"] != channel_id for c in self.channels.values()):
+            return
+        refused = [s for s, c in self.subscriptions.items() if c == channel_id]
+        if not refused:
+            return
+        self.resubscribed += 1
+        task = asyncio.get_running_loop().create_task(self._send_subscribe(refused[-1], channel_id))
+        self._sending.add(task)
+        task.add_done_callback(self._sending.discard)
 
     async def received_on_topic(self, topic: str, count: int, timeout_s: float = 20.0) -> list:
         """The first ``count`` messages of ``topic``, following it as a viewer does.
 
         A topic that leaves the graph and comes back is unadvertised and advertised again under
         a new channel id; a viewer subscribes to each channel the topic gets, and so does this.
-        A subscription the server refuses with "Unknown channel ID" although it advertised the
-        channel is sent again: foxglove-sdk can advertise a channel created while the viewer
-        connects before it accepts subscriptions to it (measured at a bring-up, where the graph's
-        sixteen topics appear at once).
         """
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s
         subscriptions: dict[int, int] = {}  # channel id -> subscription id
-        statuses_read = len(self.statuses)
 
         def collected() -> list:
             return [m for s in subscriptions.values() for m in self.messages[s]]
 
         while True:
-            for status in self.statuses[statuses_read:]:
-                refused = re.fullmatch(r"Unknown channel ID: (\d+)", status.get("message", ""))
-                if refused and int(refused.group(1)) in subscriptions:
-                    del subscriptions[int(refused.group(1))]  # subscribed again below
-            statuses_read = len(self.statuses)
             channel = self.channels.get(topic)
             if channel is not None and channel["id"] not in subscriptions:
                 subscriptions[channel["id"]] = await self._subscribe_channel(channel["id"])
@@ -198,6 +218,7 @@ class FoxgloveClient:
 
     async def unsubscribe(self, subscription: int) -> None:
         """End a subscription."""
+        self.subscriptions.pop(subscription, None)
         await self.ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [subscription]}))
 
     async def received(self, subscription: int, count: int, timeout_s: float = 20.0) -> list:
