@@ -26,7 +26,10 @@ One run:
    and shut down (exit code 0, or 1 with the reason if the run failed).  A sample flagged
    ``STATUS_FAULT`` (the plant tripped, e.g. an unstable closed loop) ends the run there: no chirp
    is played into a tripped rig, and the bag's custom data ``plant_fault`` says why (the cause
-   from the plant's diagnostics).
+   from the plant's diagnostics).  A sample no longer flagged ``STATUS_WAITS_FOR_EXCITATION``
+   once the run has started means the plant has dropped this node from its lockstep (an answer
+   came later than its ``command_timeout_s``): the run fails there, rather than record a chirp
+   the plant no longer applies.
 
 A progress line on stderr shows the phase, the deflection, the chirp period and the bag.  SIGINT /
 SIGTERM finish the bag at once and restore the graph as in step 5 (`IdentNode.stop_requested`);
@@ -160,6 +163,7 @@ class IdentNode(Node):
         self._last_step = -1
         self._last_answer = b""
         self._repeats = 0  # times the plant has re-sent the sample last answered
+        self._paced = False  # the plant waits for this node's answers (lockstep, run started)
         self._held: tuple[int, int, int] | None = None  # sample waiting for a setpoint move
         self._seen: tuple[int, int, int] | None = None  # last sample before answering began
         # samples received in SYNC: (count, flagged count, last step), for the failure message
@@ -540,6 +544,14 @@ class IdentNode(Node):
                 )
             return
         self._repeats = 0
+        if self._paced and not flagged and self.state in (Phase.RUN, Phase.TAIL):
+            self._paced = False
+            self._fail(
+                f"the plant stopped waiting for this node at sample {step}: it dropped "
+                "'excitation' from its lockstep (an answer not heard within its "
+                "command_timeout_s; its log says how long); the bag ends there"
+            )
+            return
         if self._held is not None:
             return  # waiting for a setpoint move to be applied before answering
         if self.state not in ANSWERING:
@@ -547,6 +559,7 @@ class IdentNode(Node):
             return
         if self.state == Phase.SYNC and flagged:
             self._start_recording(from_step=step)  # the plant is paced by this node from here
+            self._paced = True
             self._run()
         if self.state == Phase.RUN and status & SensorSample.STATUS_FAULT:
             self._tripped(step)

@@ -1,11 +1,20 @@
 """Test-wide ROS environment: this host only, and a domain of its own for every test run (and
-for every pytest-xdist worker of it)."""
+for every pytest-xdist worker of it); and no process outlives the test module that started it.
+
+A child process left running (a plant, a damper, an identification) stays in the run's ROS
+domain and would answer or publish into every later test's graph: after the last test of each
+module, any descendant of the test process still alive after a grace period is named, killed,
+and reported as an error of that test.
+"""
 
 from __future__ import annotations
 
 import os
 import random
+import signal
 import sys
+import time
+from pathlib import Path
 
 # Set before rclpy is imported anywhere, so every context and every child process inherits it.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -34,3 +43,52 @@ def rig_bags(tmp_path_factory) -> list:
     from rig_bags import record_rig_bags
 
     return record_rig_bags(tmp_path_factory.mktemp("rig_bags"))
+
+
+_LEAK_GRACE_S = 10.0
+#: helpers Python's multiprocessing starts once and keeps for the interpreter's lifetime
+_INTERPRETER_HELPERS = ("multiprocessing.resource_tracker", "multiprocessing.forkserver")
+
+
+def _descendants(root: int) -> dict[int, str]:
+    """Live (not zombie) descendants of process ``root``: pid -> command line."""
+    children: dict[int, list[int]] = {}
+    commands: dict[int, str] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            command = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode().strip()
+        except OSError:
+            continue  # gone meanwhile
+        state, ppid = stat.rsplit(")", 1)[1].split()[:2]
+        if state != "Z" and not any(h in command for h in _INTERPRETER_HELPERS):
+            children.setdefault(int(ppid), []).append(int(entry.name))
+            commands[int(entry.name)] = command
+    found: dict[int, str] = {}
+    todo = list(children.get(root, []))
+    while todo:
+        pid = todo.pop()
+        found[pid] = commands[pid]
+        todo += children.get(pid, [])
+    return found
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_teardown(item, nextitem):
+    yield  # the module's fixtures are finalised once its last test is torn down
+    if nextitem is not None and nextitem.module is item.module:
+        return
+    deadline = time.monotonic() + _LEAK_GRACE_S
+    while (left := _descendants(os.getpid())) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    if not left:
+        return
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    names = "; ".join(f"{pid}: {command[:160]}" for pid, command in sorted(left.items()))
+    raise RuntimeError(f"{item.module.__name__} left processes running (killed): {names}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -381,6 +382,34 @@ def test_after_sigkill_the_plant_drops_the_lost_participant_and_its_diagnostic_c
     assert dropped_after_s > 0.5 * timeout_s
     assert (last.level, last.message) == (b"\x00", "running"), (last.level, last.message)
     print(f"SIGKILL: excitation dropped from the lockstep {dropped_after_s:.2f} s after the kill")
+
+
+def test_a_run_the_plant_dropped_from_its_lockstep_fails_there_and_restores_the_graph(tmp_path):
+    """A run whose answers stop (the process frozen by SIGSTOP past the plant's command
+    timeout) is dropped by the plant; once it runs again it sees unflagged samples and fails,
+    instead of recording a chirp the plant no longer applies."""
+    bag = tmp_path / "frozen"
+    with ComposedRig() as rig:
+        rig.set("plant", max_steps=0)
+        rig.spin_in_background()
+        ident = _start_ident(bag)
+        _read_until(ident, "exciting F, period 2/6")
+        ident.send_signal(signal.SIGSTOP)
+        stopped_at = time.monotonic()
+        while "excitation" in rig.plant.settings.required_commands:
+            assert time.monotonic() - stopped_at < 30.0, "the plant never dropped the run"
+            time.sleep(0.05)
+        ident.send_signal(signal.SIGCONT)
+        rest = ident.stderr.read()
+        code = ident.wait(timeout=60)
+        rig.stop_background()
+    assert code == 1, rest
+    assert "the plant stopped waiting for this node at sample" in rest, rest
+    assert not re.search(r"Traceback|Exception|FATAL", rest), rest
+    data = _read(bag)  # a complete bag that says why it ends early
+    assert data["custom"]["failure"].startswith("the plant stopped waiting"), data["custom"]
+    assert rig.plant.settings.required_commands == ("torque", "force", "v1a", "v2a")
+    assert rig.node("nominal_holder").get_parameter("deflection_deg").value == 0.0
 
 
 def _composed_run(bag: Path) -> None:
