@@ -114,7 +114,54 @@ def identify(
     """One identification run with the identification node, in the running graph.
 
     ``measured`` holds more identification parameters (e.g. ``MEASURED``: the measured mode).
+    A run the plant did not hear in time (`IdentNode.unheard`: its join timed out, or the plant
+    dropped it from its lockstep) is repeated once, with a line in the log and its bag kept as
+    ``<bag>_unheard``; any other failure raises.
     """
+    started = time.monotonic()
+    for attempt in (1, 2):
+        ident = _run_ident(
+            session,
+            name,
+            bag,
+            input_name,
+            loop,
+            deflections,
+            measured,
+            period_s=period_s,
+            n_periods=n_periods,
+            settle_s=settle_s,
+        )
+        if ident.state == "done":
+            log(f"  {name}: {bag} ({time.monotonic() - started:.1f} s)")
+            return read_ident_bag(bag)
+        if not ident.unheard or attempt == 2:
+            raise RuntimeError(f"identification {name} failed: {ident.failure}")
+        kept = bag.with_name(f"{bag.name}_unheard")
+        if bag.exists():
+            bag.rename(kept)
+        log(f"  {name}: {ident.failure}; repeating the run once (the bag of the first: {kept})")
+        if session.plant is not None and session.plant.fault:
+            # running on without the excitation may have tripped an unstable loop: it trips
+            # again in the repeated run if it is unstable, so the verdict stays the rig's
+            log(f"  reset: {session.reset_fault()}")
+    raise AssertionError("unreachable: the second attempt returns or raises")
+
+
+def _run_ident(
+    session: RigSession,
+    name: str,
+    bag: Path,
+    input_name: str,
+    loop: str,
+    deflections: Sequence[float],
+    measured: dict[str, Any] | None,
+    *,
+    period_s: float,
+    n_periods: int,
+    settle_s: float,
+) -> Any:
+    """Run one identification node in the session until it is done or failed; return it."""
     from rclpy.parameter import Parameter
 
     from flexhinge_ident.ident_node import IdentNode
@@ -140,12 +187,9 @@ def identify(
             if time.monotonic() - started > IDENT_TIMEOUT_S:
                 raise TimeoutError(f"identification {name} did not finish")
             time.sleep(0.05)
-        if ident.state == "failed":
-            raise RuntimeError(f"identification {name} failed: {ident.failure}")
     finally:
         session.retire(ident)
-    log(f"  {name}: {bag} ({time.monotonic() - started:.1f} s)")
-    return read_ident_bag(bag)
+    return ident
 
 
 def run_experiment(

@@ -164,6 +164,9 @@ class IdentNode(Node):
         self._last_answer = b""
         self._repeats = 0  # times the plant has re-sent the sample last answered
         self._paced = False  # the plant waits for this node's answers (lockstep, run started)
+        #: the run failed because the plant did not hear this node in time (a join that timed
+        #: out, or a drop from its lockstep): the graph is fine, the run may be repeated
+        self.unheard = False
         self._held: tuple[int, int, int] | None = None  # sample waiting for a setpoint move
         self._seen: tuple[int, int, int] | None = None  # last sample before answering began
         # samples received in SYNC: (count, flagged count, last step), for the failure message
@@ -279,6 +282,7 @@ class IdentNode(Node):
             self._snapshot_done(timed_out=True)
         elif self.state == Phase.SYNC and now > self._sync_deadline:
             n, flagged, last = self._sync_seen
+            self.unheard = True
             self._fail(
                 f"no sample flagged STATUS_WAITS_FOR_EXCITATION within {_REQUEST_TIMEOUT_S:g} s "
                 "of adding 'excitation' to the plant's required_commands (is the plant paused?); "
@@ -546,6 +550,7 @@ class IdentNode(Node):
         self._repeats = 0
         if self._paced and not flagged and self.state in (Phase.RUN, Phase.TAIL):
             self._paced = False
+            self.unheard = True
             self._fail(
                 f"the plant stopped waiting for this node at sample {step}: it dropped "
                 "'excitation' from its lockstep (an answer not heard within its "

@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import json
+import threading
+import time
 
 import numpy as np
 import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
 
-from flexhinge_bringup.experiment import run_experiment
+from flexhinge_bringup.experiment import identify, run_experiment
+from flexhinge_bringup.rig_session import RigSession
 
 RIG_PARASITIC_HZ = {"0": 56.4, "2.8": 45.6, "5.7": 36.7, "8.5": 30.1}
 
@@ -116,3 +121,50 @@ def test_the_command_identifies_its_open_loop_in_measured_mode_by_default():
 
     assert build_parser().parse_args([]).coherence == MEASURED["coherence_target"] == 0.95
     assert build_parser().parse_args(["--coherence", "0"]).coherence == 0.0
+
+
+def test_a_run_the_plant_drops_is_repeated_once_and_its_first_bag_kept(tmp_path):
+    """The plant drops the running identification from its lockstep once (as it drops a
+    participant it has not heard in time): the run fails as unheard and is repeated."""
+    lines: list[str] = []
+    result: dict = {}
+    with RigSession(["-p", "plant:max_steps:=0"], program="test-repeat") as session:
+        session.spin_in_background()
+        plant = session.plant
+
+        def run() -> None:
+            result["record"] = identify(
+                session,
+                "ident_repeat",
+                tmp_path / "repeat",
+                input_name="F",
+                deflections=(0.0,),
+                loop="partially_open",
+                period_s=0.5,
+                n_periods=3,
+                settle_s=0.2,
+                log=lines.append,
+            )
+
+        thread = threading.Thread(target=run)
+        thread.start()
+        deadline = time.monotonic() + 60.0
+        while getattr(session.nodes.get("ident_repeat"), "state", "") != "run":
+            assert time.monotonic() < deadline, "the first run never started"
+            time.sleep(0.01)
+        session.set("plant", required_commands="torque,force,v1a,v2a")  # the drop
+        thread.join(timeout=120.0)
+        session.stop_background()
+    assert not thread.is_alive() and "record" in result, lines
+    assert any("repeating the run once" in line for line in lines), lines
+    with AnyReader(
+        [tmp_path / "repeat_unheard"], default_typestore=get_typestore(Stores.EMPTY)
+    ) as first:
+        custom = dict(first.readers[0].storage.metadata.custom or {})
+    assert custom["failure"].startswith("the plant stopped waiting for this node"), custom
+    record = result["record"]
+    (definition,) = record.definitions
+    start, period = definition["start_step"], definition["period_samples"]
+    force = [record.applied[k][1] for k in range(start, start + 3 * period)]
+    assert np.ptp(force) > 0.5 * definition["amplitude"]  # the repeated run excited the rig
+    assert plant.settings.required_commands == ("torque", "force", "v1a", "v2a")
