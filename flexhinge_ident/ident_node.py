@@ -4,7 +4,9 @@ The node is a lockstep participant for its excitation: while it runs, it has the
 (``excitation`` is added to the plant's ``required_commands`` through its parameter service) and
 answers every sensor sample ``k`` with an ``Excitation`` stamped ``step = k`` (zero except during a
 chirp), a re-sent sample with the answer it already gave.  So a run in lockstep is
-deterministic: the chirp, the setpoint moves and the recording are tied to plant steps.
+deterministic: the chirp, the setpoint moves and the recording are tied to plant steps.  It takes
+the samples it answers best effort (`msg_schemas.topics.PACING`): a sample lost on the way is
+re-sent by the plant, where a reliable reader would hold every later one behind it.
 
 One run:
 
@@ -142,8 +144,9 @@ class IdentNode(Node):
         self._parameters_publisher = self.create_publisher(
             String, ident_topics.PARAMETERS.name, ident_topics.LATCHED
         )
+        pacing_qos = topics.PACING if mode == "lockstep" else topics.SENSORS.qos(mode)
         self.create_subscription(
-            SensorSample, topics.SENSORS.name, self._on_sample, topics.SENSORS.qos(mode), raw=True
+            SensorSample, topics.SENSORS.name, self._on_sample, pacing_qos, raw=True
         )
         #: why the plant tripped during the run ("" while it has not)
         self.trip = ""

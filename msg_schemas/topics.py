@@ -35,6 +35,20 @@ LOCKSTEP = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+#: what a participant that paces the lockstep takes its samples with (the identification): best
+#: effort.  The plant re-sends a sample whose answer is late, so a lost sample costs time, never a
+#: step; a reliable reader, in contrast, holds every later sample behind one it missed until the
+#: writer's history has moved past it.  A reader that joins a free-running plant and misses a
+#: sample just as the plant stops to wait for it would wait until the plant writes about
+#: ``LOCKSTEP_DEPTH`` more samples, which it does not while it waits: measured as an 8 s stall
+#: and a dropped identification in 5 of 13 end-to-end experiments, with a 50 ms writer heartbeat
+#: as with Fast DDS's 3 s.
+PACING = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=LOCKSTEP_DEPTH,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
 REALTIME = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
