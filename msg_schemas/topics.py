@@ -41,7 +41,7 @@ LOCKSTEP = QoSProfile(
 #: writer's history has moved past it.  A reader that joins a free-running plant and misses a
 #: sample just as the plant stops to wait for it would wait until the plant writes about
 #: ``LOCKSTEP_DEPTH`` more samples, which it does not while it waits: measured as an 8 s stall
-#: and a dropped identification in 5 of 13 end-to-end experiments, with a 50 ms writer heartbeat
+#: and a dropped identification in 4 of 13 end-to-end experiments, with a 50 ms writer heartbeat
 #: as with Fast DDS's 3 s.
 PACING = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
