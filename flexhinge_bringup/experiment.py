@@ -119,24 +119,9 @@ def identify(
     ``<bag>_unheard``; any other failure raises.
     """
     started = time.monotonic()
-    for attempt in (1, 2):
-        ident = _run_ident(
-            session,
-            name,
-            bag,
-            input_name,
-            loop,
-            deflections,
-            measured,
-            period_s=period_s,
-            n_periods=n_periods,
-            settle_s=settle_s,
-        )
-        if ident.state == "done":
-            log(f"  {name}: {bag} ({time.monotonic() - started:.1f} s)")
-            return read_ident_bag(bag)
-        if not ident.unheard or attempt == 2:
-            raise RuntimeError(f"identification {name} failed: {ident.failure}")
+    settings = dict(period_s=period_s, n_periods=n_periods, settle_s=settle_s)
+    ident = _run_ident(session, name, bag, input_name, loop, deflections, measured, **settings)
+    if ident.state != "done" and ident.unheard:
         kept = bag.with_name(f"{bag.name}_unheard")
         if bag.exists():
             bag.rename(kept)
@@ -145,7 +130,11 @@ def identify(
             # running on without the excitation may have tripped an unstable loop: it trips
             # again in the repeated run if it is unstable, so the verdict stays the rig's
             log(f"  reset: {session.reset_fault()}")
-    raise AssertionError("unreachable: the second attempt returns or raises")
+        ident = _run_ident(session, name, bag, input_name, loop, deflections, measured, **settings)
+    if ident.state != "done":
+        raise RuntimeError(f"identification {name} failed: {ident.failure}")
+    log(f"  {name}: {bag} ({time.monotonic() - started:.1f} s)")
+    return read_ident_bag(bag)
 
 
 def _run_ident(

@@ -170,10 +170,8 @@ class LockstepGate:
         for channel in self.waiting_for():
             if channel not in self.armed:
                 continue
-            self.lost.add(channel)
             self.values.pop(channel, None)
-            off = self.off_step.get(channel, (0, 0))
-            events.append(GateEvent(channel, True, self.step, silent_s, off))
+            events.append(self._lose(channel, silent_s))
         return events
 
     def _expire_joining(self, running_s: float) -> list[GateEvent]:
@@ -188,10 +186,13 @@ class LockstepGate:
             self._joining_s[channel] = waited_s
             if waited_s > self.join_timeout_s:
                 del self._joining_s[channel]
-                self.lost.add(channel)
-                off = self.off_step.get(channel, (0, 0))
-                events.append(GateEvent(channel, True, self.step, waited_s, off))
+                events.append(self._lose(channel, waited_s))
         return events
+
+    def _lose(self, channel: str, silent_s: float) -> GateEvent:
+        """Declare ``channel`` lost at this step; its event says what it sent meanwhile."""
+        self.lost.add(channel)
+        return GateEvent(channel, True, self.step, silent_s, self.off_step.get(channel, (0, 0)))
 
     def value(self, channel: str, default: float | tuple[float, ...] = 0.0):
         """The command to apply for a channel: its value, or ``default`` if lost or never seen."""
