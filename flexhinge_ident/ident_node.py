@@ -84,11 +84,6 @@ _FIELD_ORDER = ("torque_nm", "force_n", "v1a_v", "v2a_v")
 _REQUEST_TIMEOUT_S = 10.0
 _SNAPSHOT_TIMEOUT_S = 5.0
 _TAIL_S = 0.05
-#: re-sends of one answered sample after which the run says the plant does not hear it (the plant
-#: re-sends every ``resend_after_s``, 0.25 s by default)
-_UNHEARD_REPEATS = 8
-#: wall time a setpoint move may hold the plant before the run says so
-_SLOW_MOVE_S = 0.5
 #: wall time the tail of a tripped run waits for the plant's diagnostic naming the cause (it
 #: travels on /diagnostics, not with the flagged sample, and may arrive after the tail's samples)
 _TRIP_CAUSE_WAIT_S = 2.0
@@ -165,7 +160,6 @@ class IdentNode(Node):
         self._pending: list[tuple[Any, float, str]] = []  # (future, deadline, what)
         self._last_step = -1
         self._last_answer = b""
-        self._repeats = 0  # times the plant has re-sent the sample last answered
         self._paced = False  # the plant waits for this node's answers (lockstep, run started)
         #: the run failed because the plant did not hear this node in time (a join that timed
         #: out, or a drop from its lockstep): the graph is fine, the run may be repeated
@@ -543,14 +537,7 @@ class IdentNode(Node):
         # the plant still waits there (that answer did not count): the run starts at it
         if step == self._last_step and not (self.state == Phase.SYNC and flagged):
             self._publish_excitation(self._last_answer)
-            self._repeats += 1
-            if self._repeats == _UNHEARD_REPEATS and flagged:
-                self.get_logger().warning(
-                    f"the plant has re-sent sample {step} {self._repeats} times: it does not "
-                    "hear this node's answers"
-                )
             return
-        self._repeats = 0
         if self._paced and not flagged and self.state in (Phase.RUN, Phase.TAIL):
             self._paced = False
             self.unheard = True
@@ -590,16 +577,9 @@ class IdentNode(Node):
             return
         if decision.move_to_deg is not None:
             self._held = (sec, nanosec, step)
-            held_at = time.monotonic()
 
             def moved() -> None:
                 held, self._held = self._held, None
-                waited_s = time.monotonic() - held_at
-                if waited_s > _SLOW_MOVE_S:
-                    self.get_logger().warning(
-                        f"the holder took {waited_s:.2f} s to accept deflection_deg = "
-                        f"{decision.move_to_deg:g} (the plant waited at sample {step})"
-                    )
                 if held is not None:
                     self._answer(*held, decision.excitation)
 

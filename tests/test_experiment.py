@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import threading
 import time
 
@@ -123,7 +124,7 @@ def test_the_command_identifies_its_open_loop_in_measured_mode_by_default():
     assert build_parser().parse_args(["--coherence", "0"]).coherence == 0.0
 
 
-def test_a_run_the_plant_drops_is_repeated_once_and_its_first_bag_kept(tmp_path):
+def test_a_run_the_plant_drops_is_repeated_once_and_its_first_bag_kept(tmp_path, capfd):
     """The plant drops the running identification from its lockstep once (as it drops a
     participant it has not heard in time): the run fails as unheard and is repeated."""
     lines: list[str] = []
@@ -156,6 +157,11 @@ def test_a_run_the_plant_drops_is_repeated_once_and_its_first_bag_kept(tmp_path)
         thread.join(timeout=120.0)
         session.stop_background()
     assert not thread.is_alive() and "record" in result, lines
+    err = capfd.readouterr().err
+    assert not re.search(r"FATAL|Traceback|Exception", err), err
+    # the one ERROR is the dropped run's own line
+    errors = [line for line in err.splitlines() if "ERROR" in line]
+    assert len(errors) == 1 and "the plant stopped waiting for this node" in errors[0], errors
     assert any("repeating the run once" in line for line in lines), lines
     with AnyReader(
         [tmp_path / "repeat_unheard"], default_typestore=get_typestore(Stores.EMPTY)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from flexhinge_plant.lockstep import LockstepGate
+from flexhinge_plant.lockstep import GateEvent, LockstepGate
+from flexhinge_plant.plant_node import _off_step
 
 
 def test_a_step_advances_only_when_every_required_channel_answered_it():
@@ -53,6 +54,9 @@ def test_a_lost_channel_says_what_it_sent_for_other_steps():
     assert (event.channel, event.off_step) == ("v1a", (3, 0))
     gate.open_step(2, now_s=1.6)  # a new step forgets them
     assert gate.off_step == {}
+    # the plant's diagnostic names them, and says nothing for a channel that sent nothing
+    assert _off_step(event) == " (3 answers for other steps meanwhile, the last for step 0)"
+    assert _off_step(GateEvent("v1a", True, 2, 0.6)) == ""
 
 
 def test_a_stall_of_the_plant_itself_is_nobodys_silence():
