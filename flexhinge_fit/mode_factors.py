@@ -17,8 +17,12 @@ peak 28 dB too high, measured on the main job's bags).
 2. factors the deflections where they form one connected block
    (:func:`~flexhinge_fit.modal_fit.rank_one`);
 3. at a deflection with several blocks, adds the cross entries between them, taken from the
-   nearest connected deflection's factors, as weak pseudo-measurements (standard error equal to
-   the value): they only fix the free scale between the blocks, never a measured entry;
+   nearest deflection whose residues of at least :data:`LINK_SIGNIFICANCE` standard errors form
+   one block, as weak pseudo-measurements (standard error equal to the value): they only fix
+   the free scale between the blocks, never a measured entry.  A scale is never borrowed
+   through a weak link: in one of the suite's bag sets a 2.2-sigma ``F -> V1b`` residue of the
+   141 Hz piezo mode at 8.5 deg, lent to 0 deg, gave that mode a ``V1a -> z1`` coupling no bag
+   had, and the fitted model predicted PPF at 0 deg at -16.7 dB instead of the rig's +5.5 dB;
 4. where no deflection links the blocks, keeps the block the data support most (``(r /
    sigma)^2`` summed over its channels) and leaves the others out, with a note: a coupling the
    bags never showed is not invented.
@@ -111,6 +115,23 @@ def _borrow_links(
     return added
 
 
+def _anchor_factors(
+    data: Mapping[float, tuple[dict[Key, float], dict[Key, float]]],
+    outputs: Sequence[str],
+    inputs: Sequence[str],
+) -> dict[float, Factors]:
+    """Factors of the residues of at least :data:`LINK_SIGNIFICANCE` standard errors, at the
+    deflections where those form one block: the only scales between blocks worth lending."""
+    anchors = {}
+    for d, (residues, sigma) in data.items():
+        strong = [k for k in residues if abs(residues[k]) >= LINK_SIGNIFICANCE * sigma[k]]
+        if len(blocks(strong)) == 1:
+            anchors[d] = rank_one(
+                {k: residues[k] for k in strong}, {k: sigma[k] for k in strong}, outputs, inputs
+            )
+    return anchors
+
+
 def mode_factors(
     modes: Mapping[float, FittedMode],
     outputs: Sequence[str],
@@ -139,13 +160,17 @@ def mode_factors(
     """
     data = {d: significant_residues(m) for d, m in modes.items()}
     parts = {d: blocks(list(data[d][0])) for d in modes}
-    linked = [d for d in modes if len(parts[d]) == 1]
     factors = {d: rank_one(*data[d], outputs, inputs) for d in modes if len(parts[d]) <= 1}
+    anchors = _anchor_factors(data, outputs, inputs)
     for d in sorted(d for d in modes if len(parts[d]) > 1):
         residues, sigma = dict(data[d][0]), dict(data[d][1])
         names = " and ".join(sorted("/".join(sorted({i for _, i in b})) for b in parts[d]))
-        source = min(linked, key=lambda x: abs(x - d)) if linked else None
-        if source is not None and _borrow_links(parts[d], factors[source], residues, sigma):
+        nearest_first = sorted(anchors, key=lambda x: abs(x - d))
+        source = next(
+            (x for x in nearest_first if _borrow_links(parts[d], anchors[x], residues, sigma)),
+            None,
+        )
+        if source is not None:
             notes.append(
                 f"{label} at {d:g} deg: no measured channel links {names}; their relative "
                 f"scale is taken from {source:g} deg"

@@ -73,3 +73,29 @@ def test_noise_does_not_link_blocks_and_an_unlinked_weak_block_is_left_out():
         "mode_153hz at 0 deg: F -> z1 left out (no deflection links them to the mode's "
         "stronger channels)"
     ]
+
+
+def test_a_scale_is_never_borrowed_through_a_weak_link():
+    # one of the suite's bag sets: the 153 Hz piezo mode shows F -> z2 (7.3 sigma) and F -> z1
+    # (3.3 sigma) at 0 deg, linked to the piezo block only by a 3.4-sigma F -> V1b; at 8.5 deg
+    # its one F channel is a 2.2-sigma F -> V1b.  Lending 8.5 deg's F / piezo scale to 0 deg
+    # would invent a V1a -> z coupling that no bag showed.
+    c = {"V1b": 27.0, "V2b": 19.0}
+    b = {"V1a": 27.0, "V2a": 19.0}
+    at_0 = _mode(PIEZO, c=c, b=b, extra={("z2", "F"): 0.031, ("z1", "F"): 8.2e-5})
+    at_0.residue_sigma.update({("z2", "F"): 0.031 / 7.3, ("z1", "F"): 8.2e-5 / 3.3})
+    at_0.residues[("V1b", "F")], at_0.residue_sigma[("V1b", "F")] = 60.0, 60.0 / 3.4
+    at_8 = _mode(PIEZO, c=c, b=b, extra={("V1b", "F"): 15.5})
+    at_8.residue_sigma[("V1b", "F")] = 15.5 / 2.2
+    notes: list[str] = []
+    factors = mode_factors({0.0: at_0, 8.5: at_8}, OUTPUTS, INPUTS, "mode_153hz", notes)
+    at_zero = _products(factors[0.0])
+    for out in ("z1", "z2"):
+        assert all(at_zero[(out, i)] == 0.0 for i in INPUTS), out
+    assert at_zero[("V1b", "V1a")] == pytest.approx(27.0 * 27.0, rel=1e-3)
+    # the 2.2-sigma residue is a measurement at its own deflection, and stays there
+    assert _products(factors[8.5])[("V1b", "F")] == pytest.approx(15.5, rel=1e-2)
+    assert notes == [
+        "mode_153hz at 0 deg: F -> z1, F -> z2 left out (no deflection links them to the "
+        "mode's stronger channels)"
+    ]
