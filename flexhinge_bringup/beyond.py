@@ -43,7 +43,8 @@ WIDE_F1_FRACTION = 0.4
 #: 0.25 Hz apart for it (on the sampled 'rig' calibration, over 243 rfc_lp points: 0.25 Hz lines
 #: agree with the pole test at all but the boundary points, 1 Hz lines miss 15 %).
 WIDE_PERIOD_S = 4.0
-#: The grid (points per axis, the thesis' window) of the rolled-off RFC's search at each corner.
+#: The grid (points per axis, the thesis' window) of the rolled-off RFC's search at each corner,
+#: unless the main job names its own (``--grid``).
 ROLLOFF_GRID = 15
 #: The loop the rolled-off RFC's 1/Ms bound applies to: the 2x2 loop the rig closes.
 ROLLOFF_MS_LOOP = "mimo"
@@ -99,6 +100,7 @@ class BeyondContext:
     log: Callable[[str], None]
     measured_open: dict[str, Any] | None = None
     measured_closed: dict[str, Any] | None = None
+    grid: int = ROLLOFF_GRID
 
 
 def _apply(session: Any, settings: Mapping[str, Mapping[str, Any]]) -> None:
@@ -262,7 +264,7 @@ def run_rfc_rolloff(ctx: BeyondContext, open_v2a: Mapping[float, Any]) -> Beyond
     loop_delay_s = (1 + rig.computation_delay_samples) / rig.sample_rate_hz
     source = FrdSource(data, name="bags:open_loop", loop_data=loops, loop_delay_s=loop_delay_s)
     tunings = {
-        deg: tune_rolloff(source, deg, grid=ROLLOFF_GRID, ms_loop=ROLLOFF_MS_LOOP)
+        deg: tune_rolloff(source, deg, grid=ctx.grid, ms_loop=ROLLOFF_MS_LOOP)
         for deg in sorted(ctx.props)
     }
     run = BeyondRun(

@@ -41,9 +41,9 @@ from flexhinge_tuning.bag_frd import IdentRecord, frf_at_each_deflection
 DEFLECTIONS_DEG = (0.0, 2.8, 5.7, 8.5)
 TUNE_DEFLECTIONS_DEG = (2.8, 5.7, 8.5)
 RIG_CALIBRATION = "rig"
+"""The calibration of the emulated plant the experiment measures on (the thesis' hardware)."""
 ROBUSTNESS_SAMPLES = 200
 """Perturbed plants of the main job's robustness study (the full study: flexhinge-robustness)."""
-"""The calibration of the emulated plant the experiment measures on (the thesis' hardware)."""
 _OUTPUTS = ("theta", "z1", "z2", "V1b", "V2b")
 #: Measured-mode identification parameters of the experiment (`flexhinge_ident.params`): the
 #: coherence target over the claimed 10-200 Hz band, swept 10 % beyond it.
@@ -366,6 +366,7 @@ def run_experiment(
                 if measured_mode
                 else None,
                 measured_closed=closed_mode,
+                grid=grid,
             )
             computed = run_beyond(ctx, results["ppf"].optimum)
         session.set("nominal_holder", deflection_deg=0.0)
@@ -509,7 +510,10 @@ def build_parser() -> OneLineParser:
         help=f"settling time, s of rig time, {settle.range_text()}",
     )
     parser.add_argument(
-        "--grid", type=number("grid", 15, low=2), default=15, help="tuning grid points per axis"
+        "--grid",
+        type=number("grid", 15, low=2),
+        default=15,
+        help="tuning grid points per axis (the thesis laws and the rolled-off RFC)",
     )
     parser.add_argument(
         "--no-beyond",

@@ -15,16 +15,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import zstandard
-from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Chunk, ChunkIndex, Message
-from mcap.stream_reader import breakup_chunk
+from mcap.records import ChunkIndex
 from mcap.writer import MCAP0_MAGIC
 
 from flexhinge_ident import metadata as meta
 from flexhinge_ident.bag_errors import BagError
+from msg_schemas.bag_scan import SCAN_ERRORS, chunk_messages
 
 __all__ = [
     "MCAP_MAGIC",
@@ -39,9 +37,8 @@ __all__ = [
 #: the 8 bytes that open and close an MCAP file (the mcap library's own constant)
 MCAP_MAGIC = MCAP0_MAGIC
 _READ_ERRORS = (McapError, struct.error, ValueError, EOFError, KeyError, IndexError, OSError)
-#: what a damaged chunk raises: the decompressors' own errors (zstandard.ZstdError,
-#: lz4's RuntimeError) besides the mcap library's
-CHUNK_ERRORS = (*_READ_ERRORS, RuntimeError, zstandard.ZstdError)
+#: what a damaged chunk raises (`msg_schemas.bag_scan.SCAN_ERRORS`), or a file cut short
+CHUNK_ERRORS = (*_READ_ERRORS, *SCAN_ERRORS)
 
 
 @dataclass(frozen=True)
@@ -360,8 +357,8 @@ class BagReader:
                 cid in channels for cid in index.message_index_offsets
             ):
                 continue
-            try:
-                records = self._chunk_records(index)
+            try:  # the whole chunk first: a bad chunk yields none of its messages
+                records = list(chunk_messages(self._stream, index, channels))
             except CHUNK_ERRORS as err:
                 bad = BadChunk(
                     self.file, number, len(indexes), index, f"{type(err).__name__}: {err}"
@@ -371,22 +368,15 @@ class BagReader:
                 on_bad_chunk(bad)
                 continue
             for record in records:
-                if isinstance(record, Message) and record.channel_id in channels:
-                    topic, type_name = channels[record.channel_id]
-                    yield BagMessage(
-                        topic,
-                        type_name,
-                        record.log_time,
-                        record.publish_time,
-                        bytes(record.data),
-                        record.sequence,
-                    )
-
-    def _chunk_records(self, index: ChunkIndex) -> list[Any]:
-        """The records of one chunk, decompressed and CRC-checked by the mcap library."""
-        self._stream.seek(index.chunk_start_offset + 1 + 8)  # past the opcode and the length
-        chunk = Chunk.read(ReadDataStream(self._stream))
-        return breakup_chunk(chunk, validate_crc=True)
+                topic, type_name = channels[record.channel_id]
+                yield BagMessage(
+                    topic,
+                    type_name,
+                    record.log_time_ns,
+                    record.publish_time_ns,
+                    record.data,
+                    record.sequence,
+                )
 
     def decoded_messages(
         self, topics: Iterable[str] | None = None

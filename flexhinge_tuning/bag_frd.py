@@ -72,6 +72,10 @@ def ident_bags(paths: Iterable[str | Path]) -> list[Path]:
 def read_ident_bag(path: str | Path) -> IdentRecord:
     """Sensor samples, applied actuator values and chirp definitions of an identification bag.
 
+    One pass over the bag's chunks that builds only the messages of those three topics
+    (`msg_schemas.bag_scan`); the samples are decoded by their fixed layout
+    (`msg_schemas.codec.LoopCodec`), the definitions by the bag's own schema (``mcap_ros2``).
+
     Raises
     ------
     TuningInputError
@@ -79,9 +83,10 @@ def read_ident_bag(path: str | Path) -> IdentRecord:
     """
     from flexhinge_msgs.msg import ActuatorSample, SensorSample
     from mcap.exceptions import McapError
-    from mcap.reader import make_reader
+    from mcap.reader import SeekingReader
     from mcap_ros2.decoder import DecoderFactory
 
+    from msg_schemas.bag_scan import SCAN_ERRORS, channel_messages
     from msg_schemas.codec import LoopCodec
 
     files = sorted(Path(path).glob("*.mcap"))
@@ -92,21 +97,32 @@ def read_ident_bag(path: str | Path) -> IdentRecord:
     for file in files:
         try:
             with open(file, "rb") as f:
-                reader = make_reader(f, decoder_factories=[DecoderFactory()])
-                for _, channel, message in reader.iter_messages(topics=[SENSORS, APPLIED]):
-                    if channel.topic == SENSORS:
-                        _, _, step, status, *values = sensor_codec.decode(message.data)
+                summary = SeekingReader(f).get_summary()
+                if summary is None:
+                    raise McapError("no summary section (not indexed)")
+                topic_of = {
+                    cid: c.topic
+                    for cid, c in summary.channels.items()
+                    if c.topic in (SENSORS, APPLIED, DEFINITION)
+                }
+                decode_definition = None
+                for message in channel_messages(f, summary.chunk_indexes, topic_of):
+                    topic, data = topic_of[message.channel_id], message.data
+                    if topic == SENSORS:
+                        _, _, step, status, *values = sensor_codec.decode(data)
                         record.sensors.setdefault(step, tuple(values))
                         if status & SensorSample.STATUS_FAULT:
                             record.faults.add(step)
-                    else:
-                        _, _, step, *values = applied_codec.decode(message.data)
+                    elif topic == APPLIED:
+                        _, _, step, *values = applied_codec.decode(data)
                         record.applied.setdefault(step, tuple(values[:4]))
-                f.seek(0)
-                reader = make_reader(f, decoder_factories=[DecoderFactory()])
-                for *_, decoded in reader.iter_decoded_messages(topics=[DEFINITION]):
-                    record.definitions.append(json.loads(decoded.data))
-        except (McapError, OSError, ValueError, EOFError) as err:
+                    else:
+                        if decode_definition is None:
+                            channel = summary.channels[message.channel_id]
+                            schema = summary.schemas[channel.schema_id]
+                            decode_definition = DecoderFactory().decoder_for("cdr", schema)
+                        record.definitions.append(json.loads(decode_definition(data).data))
+        except (*SCAN_ERRORS, OSError, KeyError) as err:
             raise TuningInputError(
                 f"{file}: cannot be read as a bag ({err}); try flexhinge-bag recover"
             ) from None
