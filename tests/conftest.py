@@ -9,8 +9,10 @@ and reported as an error of that test.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import random
+import shutil
 import signal
 import sys
 import time
@@ -37,12 +39,24 @@ import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="session")
-def rig_bags(tmp_path_factory) -> list:
+def rig_bags(tmp_path_factory, worker_id) -> list:
     """Open-loop identification bags of the emulated rig (F, V1a, V2a at 0, 5.7 and 8.5 deg),
-    recorded once per session (`rig_bags.record_rig_bags`)."""
+    recorded once per test run (`rig_bags.record_rig_bags`): on pytest-xdist workers the first
+    one to ask records them under a lock in the run's shared temporary folder, the others wait
+    and read the same bags."""
     from rig_bags import record_rig_bags
 
-    return record_rig_bags(tmp_path_factory.mktemp("rig_bags"))
+    shared = tmp_path_factory.getbasetemp()
+    if worker_id != "master":
+        shared = shared.parent  # every worker's base folder lies in the run's own folder
+    folder, done = shared / "rig_bags", shared / "rig_bags.done"
+    with open(shared / "rig_bags.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            done.write_text("\n".join(str(bag) for bag in record_rig_bags(folder)))
+        return [Path(line) for line in done.read_text().splitlines()]
 
 
 _LEAK_GRACE_S = 10.0
