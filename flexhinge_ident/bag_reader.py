@@ -22,7 +22,7 @@ from mcap.writer import MCAP0_MAGIC
 
 from flexhinge_ident import metadata as meta
 from flexhinge_ident.bag_errors import BagError
-from msg_schemas.bag_scan import SCAN_ERRORS, chunk_messages
+from msg_schemas.bag_scan import SCAN_ERRORS, chunk_messages, may_hold
 
 __all__ = [
     "MCAP_MAGIC",
@@ -353,9 +353,7 @@ class BagReader:
         }
         indexes = sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
         for number, index in enumerate(indexes, 1):
-            if wanted is not None and not any(
-                cid in channels for cid in index.message_index_offsets
-            ):
+            if not may_hold(index, channels):
                 continue
             try:  # the whole chunk first: a bad chunk yields none of its messages
                 records = list(chunk_messages(self._stream, index, channels))

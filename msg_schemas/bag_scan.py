@@ -3,8 +3,8 @@
 The mcap library reads a chunk by building a record object for every message in it
 (``mcap.stream_reader.breakup_chunk``), and its ``iter_messages`` then orders them through a
 heap.  An identification bag holds some 15 topics, of which its readers want two or three, so
-most of that work is thrown away: reading the F -> z1 bags of the main job (292,789 messages,
-8.4 MB each) spent 12 s per bag there.  `channel_messages` lets the library find, decompress
+most of that work is thrown away: reading the main job's F -> z1 bag (1.9 million messages,
+58 MB) took 10.5 s there and takes 1.3 s here.  `channel_messages` lets the library find, decompress
 and CRC-check each chunk (``mcap.stream_reader.get_chunk_data_stream``) and walks the
 decompressed records itself, reading only a record's opcode, length and channel id unless it
 is one of the wanted channels' messages.  Messages come in file order, which is the order the
@@ -24,7 +24,7 @@ from mcap.opcode import Opcode
 from mcap.records import Chunk, ChunkIndex
 from mcap.stream_reader import get_chunk_data_stream
 
-__all__ = ["SCAN_ERRORS", "RawMessage", "channel_messages", "chunk_messages"]
+__all__ = ["SCAN_ERRORS", "RawMessage", "channel_messages", "chunk_messages", "may_hold"]
 
 #: What reading a damaged chunk raises: a CRC mismatch (the library's ``CRCValidationError``, a
 #: ValueError), records that run past the chunk's end, the decompressors' own errors
@@ -82,16 +82,21 @@ def chunk_messages(
                 yield RawMessage(*head, data[start + _MESSAGE_HEAD.size : position])
 
 
+def may_hold(index: ChunkIndex, channel_ids: Collection[int]) -> bool:
+    """Whether a chunk may hold messages of the channels: its summary entry indexes one of
+    them, or indexes no channel at all (a chunk written without message indexes)."""
+    indexed = index.message_index_offsets
+    return not indexed or any(cid in indexed for cid in channel_ids)
+
+
 def channel_messages(
     stream: BinaryIO, chunk_indexes: Collection[ChunkIndex], channel_ids: Collection[int]
 ) -> Iterator[RawMessage]:
     """The wanted channels' messages, in file order.
 
-    Chunks whose summary entry indexes none of the channels are not read (a chunk indexed
-    without message indexes is).
+    Chunks that cannot hold any of the channels (`may_hold`) are not read.
     """
     wanted = frozenset(channel_ids)
     for index in sorted(chunk_indexes, key=lambda ci: ci.chunk_start_offset):
-        indexed = index.message_index_offsets
-        if not indexed or wanted.intersection(indexed):
+        if may_hold(index, wanted):
             yield from chunk_messages(stream, index, wanted)

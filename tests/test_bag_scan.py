@@ -54,3 +54,18 @@ def test_a_corrupt_chunk_raises_instead_of_yielding_wrong_messages():
     ids = set(summary.channels)
     with pytest.raises(SCAN_ERRORS, match="crc validation failed"):
         list(channel_messages(io.BytesIO(bytes(raw)), summary.chunk_indexes, ids))
+
+
+def test_chunks_without_the_wanted_channels_are_not_read():
+    # one message per chunk: damage every chunk of /clock, then read the other channels
+    raw = bytearray(_write(CompressionType.NONE, 1))
+    summary = make_reader(io.BytesIO(bytes(raw))).get_summary()
+    clock = next(cid for cid, c in summary.channels.items() if c.topic == "/clock")
+    damaged = [ci for ci in summary.chunk_indexes if set(ci.message_index_offsets) == {clock}]
+    for index in damaged:
+        raw[index.chunk_start_offset + index.chunk_length - 1] ^= 0xFF
+    others = set(summary.channels) - {clock}
+    got = list(channel_messages(io.BytesIO(bytes(raw)), summary.chunk_indexes, others))
+    assert len(damaged) > 100 and len(got) == len(summary.chunk_indexes) - len(damaged)
+    with pytest.raises(SCAN_ERRORS):
+        list(channel_messages(io.BytesIO(bytes(raw)), summary.chunk_indexes, {clock}))
