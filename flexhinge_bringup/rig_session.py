@@ -17,6 +17,7 @@ from typing import Any
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -99,6 +100,8 @@ class RigSession:
         while self.context.ok() and not self._stop.is_set():
             try:
                 spin_until_shutdown(self.executor, self.context, self._stop)
+            except ExternalShutdownException:
+                return  # the context was shut down (a trip, a signal): the spin is over
             except Exception as err:
                 if not _is_retired_handle(err):
                     raise
@@ -122,17 +125,23 @@ class RigSession:
         host = next(iter(self.nodes.values()))
 
         def once() -> None:
-            timer.cancel()
+            # the executor thread may fire the timer before ``create_timer`` has returned here:
+            # then there is no timer to cancel yet, and later firings must do nothing
+            if "ran" in box:
+                return
+            box["ran"] = True
+            if "timer" in box:
+                box["timer"].cancel()
             try:
                 box["value"] = fn()
             except Exception as err:  # handed back to the caller
                 box["error"] = err
             done.set()
 
-        timer = host.create_timer(0.0, once, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        box["timer"] = host.create_timer(0.0, once, clock=Clock(clock_type=ClockType.STEADY_TIME))
         if not done.wait(timeout_s):
             raise TimeoutError("the rig graph did not run a request in time")
-        host.destroy_timer(timer)
+        host.destroy_timer(box["timer"])
         if "error" in box:
             raise box["error"]
         return box.get("value")
