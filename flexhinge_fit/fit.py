@@ -13,14 +13,14 @@ Steps:
 2. The actuator channels are one per input in the file, not per deflection: each input's delay
    is the median of its per-deflection values, and every deflection is fitted again with the
    delays held there (the spread is reported).
-3. The modes are matched across deflections by frequency, residue pattern and strength (the same
+3. The modes are matched across deflections by frequency and visibility pattern (the same
    set at every deflection, as the file requires; a mode not found at every deflection is left
    out and named in the notes); the parasitic mode is the one with the largest ``F -> z1`` peak
    in 12-200 Hz. Each mode's residues ``r[out, in] = c[out] b[in]`` are factored into ``b`` and
    ``c`` (rank one), split so that ``|b| = |c|`` on the mode's strongest collocated pair (``F ->
-   z1``, ``V1a -> V1b`` or ``V2a -> V2b``: the mass-normalised convention of the shipped files)
-   with the same signs at every deflection, so that the plant's PCHIP interpolation between the
-   tabulated deflections is smooth.
+   z1``, ``V1a -> V1b``, ``V2a -> V2b`` or ``M -> theta``: the mass-normalised convention of the
+   shipped files) with the same signs at every deflection, so that the plant's PCHIP
+   interpolation between the tabulated deflections is smooth.
 4. Between the tabulated deflections the frequencies follow the support-compliance law by default
    (``meta.frequency_law = "support_compliance"``: ``1/f**2`` interpolated against
    ``sin(theta)**2``, :class:`flexhinge_plant.interpolation.SupportComplianceTable`), the physics of
@@ -55,7 +55,7 @@ __all__ = ["FittedCalibration", "fit_calibration"]
 
 INPUTS = ("M", "F", "V1a", "V2a")
 OUTPUTS = ("theta", "z1", "z2", "V1b", "V2b")
-COLLOCATED = (("z1", "F"), ("V1b", "V1a"), ("V2b", "V2a"))
+COLLOCATED = (("z1", "F"), ("V1b", "V1a"), ("V2b", "V2a"), ("theta", "M"))
 PEAK_BAND_HZ = (12.0, 200.0)
 PARASITIC = "parasitic_z"
 
@@ -139,12 +139,12 @@ def _parasitic_peak(mode) -> float:
 
 
 MATCH_SHAPE_WEIGHT = 1.0
-"""Weight of the residue-pattern dissimilarity (``1 - cosine``) in the matching cost."""
+"""Weight of the visibility-pattern dissimilarity (``1 - cosine``) in the matching cost."""
 MATCH_STRENGTH_WEIGHT = 0.25
-"""Weight of ``|ln|`` of the ratio of the two residue patterns' norms in the matching cost."""
+"""Weight of ``|ln|`` of the ratio of the two visibility patterns' norms in the matching cost."""
 MATCH_LEAVE_OUT_COST = 0.5
 """Cost of leaving a mode unmatched: a pair costing more is not the same mode (with identical
-residues, a frequency change of more than a factor ``exp(0.5) = 1.65``)."""
+visibility, a frequency change of more than a factor ``exp(0.5) = 1.65``)."""
 
 
 def _residue_scale(fits: Mapping[float, DeflectionFit]) -> dict[tuple[str, str], float]:
@@ -157,17 +157,22 @@ def _residue_scale(fits: Mapping[float, DeflectionFit]) -> dict[tuple[str, str],
     return scale
 
 
-def _match_cost(a: FittedMode, b: FittedMode, scale: Mapping[tuple[str, str], float]) -> float:
+def _match_cost(a: FittedMode, b: FittedMode) -> float:
     """How unlike two modes at two deflections are: ``|ln(f_a / f_b)|``, plus
-    :data:`MATCH_SHAPE_WEIGHT` times ``1 - cosine`` of their residue patterns (``|r| / scale``
-    per channel, over the channels both were measured on), plus :data:`MATCH_STRENGTH_WEIGHT`
-    times ``|ln|`` of the ratio of the patterns' norms.  Same frequency, same channels, same
-    strength: 0.  The shape term keeps a mode the piezo pairs see from being taken for a nearby
-    one only ``F -> z2`` sees; the strength term keeps a noise-level fitting artefact from being
-    taken for a mode with residues a hundred times larger."""
-    keys = [k for k in a.residues if k in b.residues and scale.get(k, 0.0) > 0.0]
-    pa = np.array([abs(a.residues[k]) / scale[k] for k in keys])
-    pb = np.array([abs(b.residues[k]) / scale[k] for k in keys])
+    :data:`MATCH_SHAPE_WEIGHT` times ``1 - cosine`` of their visibility patterns (each channel's
+    share of the measured response the mode accounts for next to its frequency,
+    ``FittedMode.residue_share``, over the channels both were measured on), plus
+    :data:`MATCH_STRENGTH_WEIGHT` times ``|ln|`` of the ratio of the patterns' norms.  Same
+    frequency, same channels, same visibility: 0.  The shape term keeps a mode the piezo pairs
+    see from being taken for a nearby one only ``F -> z2`` sees; the strength term keeps a
+    fitting artefact that explains a few per cent of a channel from being taken for a mode that
+    explains all of it.  Shares rather than residues: a residue of a channel that no mode
+    dominates (``F -> z2`` next to the fixed shaker mode) would set that channel's scale and
+    make an artefact look like a mode (measured on exact ``rig`` responses: the 153 Hz mode at 0
+    deg taken for the 204 Hz one at 8.5 deg instead of the 141 Hz one)."""
+    keys = [k for k in a.residue_share if k in b.residue_share]
+    pa = np.array([a.residue_share[k] for k in keys])
+    pb = np.array([b.residue_share[k] for k in keys])
     na, nb = float(np.linalg.norm(pa)), float(np.linalg.norm(pb))
     cost = abs(math.log(a.frequency_hz / b.frequency_hz))
     if na == 0.0 or nb == 0.0:
@@ -196,12 +201,11 @@ def _match(fits: dict[float, DeflectionFit], notes: list[str]) -> list[list[int]
     The parasitic mode (largest ``F -> z1`` peak in 12-200 Hz) is matched to itself: it moves by
     a factor of two over the deflections, past other modes.  The others are matched to those of
     the deflection with fewest modes (``scipy.optimize.linear_sum_assignment``) at the cost of
-    :func:`_match_cost` (frequency, residue pattern and strength).  A mode whose best pair costs
+    :func:`_match_cost` (frequency and visibility pattern).  A mode whose best pair costs
     more than :data:`MATCH_LEAVE_OUT_COST` stays unmatched; a mode unmatched at any deflection is
     left out of the file, which needs the same modes everywhere (each is named in ``notes``).
     """
     degs = sorted(fits)
-    scale = _residue_scale(fits)
     par = {d: int(np.argmax([_parasitic_peak(m) for m in fits[d].modes])) for d in degs}
     ref = min(degs, key=lambda d: len(fits[d].modes))
     others = {d: [k for k in range(len(fits[d].modes)) if k != par[d]] for d in degs}
@@ -209,9 +213,9 @@ def _match(fits: dict[float, DeflectionFit], notes: list[str]) -> list[list[int]
     for d in degs:
         mine, theirs = others[d], others[ref]
         here, there = fits[d].modes, fits[ref].modes
-        cost = np.array(
-            [[_match_cost(here[k], there[j], scale) for j in theirs] for k in mine]
-        ).reshape(len(mine), len(theirs))
+        cost = np.array([[_match_cost(here[k], there[j]) for j in theirs] for k in mine]).reshape(
+            len(mine), len(theirs)
+        )
         found[d] = {theirs[c]: mine[r] for r, c in _assign(cost, MATCH_LEAVE_OUT_COST)}
     kept = [j for j in others[ref] if all(j in found[d] for d in degs)]
     for d in degs:
@@ -222,6 +226,19 @@ def _match(fits: dict[float, DeflectionFit], notes: list[str]) -> list[list[int]
                 "every deflection and is left out (the file needs the same modes everywhere)"
             )
     return [[par[d] for d in degs]] + [[found[d][j] for d in degs] for j in kept]
+
+
+def _index_of(fit: DeflectionFit, mode: FittedMode) -> int:
+    """The index in ``fit.modes`` of the mode with ``mode``'s frequency and damping (a fit
+    started from given modes keeps them)."""
+    return int(
+        np.argmin(
+            [
+                abs(m.frequency_hz - mode.frequency_hz) + abs(m.damping - mode.damping)
+                for m in fit.modes
+            ]
+        )
+    )
 
 
 def _balance(
@@ -355,8 +372,12 @@ def fit_calibration(
         second[d] = fit_deflection(
             d, measurements.channels[d], fs, fixed_modes=fixed[d], delays_s=delays, initial=initial
         )
-    identity = [[j] * len(degs) for j in range(len(groups))]
-    tables = _mode_tables(second, identity, notes)
+    # the second fit lists each deflection's modes by frequency, and the groups cross (the
+    # parasitic mode passes others as the deflection changes): find each group's mode again
+    second_groups = [
+        [_index_of(second[d], first[d].modes[g[i]]) for i, d in enumerate(degs)] for g in groups
+    ]
+    tables = _mode_tables(second, second_groups, notes)
     document = _document(
         name, prior_model, measurements, second, tables, fixed, delays, band, notes
     )

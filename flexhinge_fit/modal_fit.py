@@ -4,16 +4,23 @@
    of the standard deviation of its H1 estimate relative to its magnitude,
    ``sigma_rel^2 = (1 - gamma^2) / (2 n_avg gamma^2)`` (Bendat & Piersol), so a bin counts by its
    coherence ``gamma^2`` and a channel of small magnitude counts as much as a large one.
-2. **Poles.** :func:`flexhinge_fit.vector_fit.vector_fit` on all channels at once (common
-   poles, ``z`` domain); the lightly damped complex poles inside the band that carry a visible
-   share of some channel's response are the modes (duplicates merged).
-3. **Refinement.** Variable projection (Golub & Pereyra): the model of a channel is
+2. **Poles, one input at a time.** :func:`flexhinge_fit.vector_fit.vector_fit` on the channels
+   of one input (common poles, ``z`` domain); the lightly damped complex poles inside the band
+   that carry a visible share of some channel's response are that input's candidate modes.  Per
+   input, not on all channels at once: a mode only one input excites (the holder's ``M ->
+   theta`` modes) is otherwise outbid for the common poles by the other inputs' channels and
+   missed (measured on a main job's ``rig`` bags: ``M -> theta`` 6.3 dB off at 46 Hz when
+   fitted jointly, 0.5 dB when fitted per input).
+3. **Residues and delays.** Variable projection (Golub & Pereyra): the model of a channel is
    ``sum_m r_m phi_m(f) + D psi(f)`` with ``phi_m`` the sampled response of mode ``m`` behind the
    input's actuator channel (a Pade delay, :mod:`.sampled_basis`) and ``psi`` the actuator alone;
    for given frequencies, damping ratios and delays the residues ``r`` and the feed-through ``D``
-   follow by weighted linear least squares, and ``scipy.optimize.least_squares`` adjusts the
-   nonlinear parameters on the weighted residual.  Modes kept from the prior model (outside the
-   identified band) enter as known terms.
+   follow by weighted linear least squares.  Each input's delay is found by a bounded search of
+   its channels' weighted residual; the frequencies and damping ratios stay those of the vector
+   fitting.  Modes kept from the prior model (outside the identified band) enter as known terms.
+4. **Selection.** An input's candidates that none of its channels needs are dropped
+   (:func:`_prune`), the survivors of all inputs are pooled (the same mode found from two
+   inputs once), and the pool is pruned again on all channels.
 
 The result is per-channel residues ``r_m[output, input] = c_m[output] b_m[input]``; the rank-one
 factorisation into ``b`` and ``c`` is done by :func:`rank_one`.
@@ -98,12 +105,16 @@ class FittedMode:
         ``(output, input) -> c[output] b[input]`` over the measured channels.
     residue_sigma : dict
         Their standard errors (from the weighted least squares).
+    residue_share : dict
+        How much of each channel's measured response the mode accounts for next to its
+        frequency (0-1, :func:`_share`): its visibility in that channel.
     """
 
     frequency_hz: float
     damping: float
     residues: dict[tuple[str, str], float]
     residue_sigma: dict[tuple[str, str], float] = field(default_factory=dict)
+    residue_share: dict[tuple[str, str], float] = field(default_factory=dict)
 
 
 @dataclass
@@ -139,8 +150,9 @@ class DeflectionFit:
 
 def _initial_modes(
     channels: Sequence[ChannelData], sample_rate_hz: float, n_pairs: int
-) -> list[tuple[float, float]]:
-    """(frequency, damping) of the modes vector fitting finds in the data."""
+) -> tuple[list[tuple[float, float]], int]:
+    """(frequency, damping) of the modes vector fitting finds in the channels, and the number
+    of complex poles it ended with."""
     grid = np.unique(np.concatenate([ch.freq_hz for ch in channels]))
     data = np.full((len(channels), grid.size), 0j)
     weights = np.zeros((len(channels), grid.size))
@@ -183,6 +195,59 @@ def _initial_modes(
             continue
         merged.append(mode)
     return [(f, z) for f, z, _ in merged], int(np.sum(fit.poles.imag > 0))
+
+
+def _log_parameters(modes: Sequence[tuple[float, float]]) -> np.ndarray:
+    """The nonlinear parameters of :class:`_Projection`: log frequencies, then log dampings."""
+    return np.array([math.log(f) for f, _ in modes] + [math.log(z) for _, z in modes])
+
+
+def _same_mode(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    """Two (frequency, damping) poles closer in ``s`` than half the wider one's half-power
+    half-width ``zeta w``: the same mode found from two inputs.  (The parasitic mode at 45.6 Hz,
+    0.5 %, and a holder mode at 46.0 Hz, 1 %, at 2.8 deg are two.)"""
+    (fa, za), (fb, zb) = a, b
+    sa = 2 * math.pi * fa * complex(-za, math.sqrt(1 - za * za))
+    sb = 2 * math.pi * fb * complex(-zb, math.sqrt(1 - zb * zb))
+    return abs(sa - sb) < 0.5 * max(za * abs(sa), zb * abs(sb))
+
+
+def _input_modes(
+    channels: Sequence[ChannelData],
+    sample_rate_hz: float,
+    n_pairs: int,
+    fixed_modes: Sequence[FixedMode],
+    delays_s: Mapping[str, float] | None,
+    keep_ratio: float,
+) -> tuple[list[tuple[float, float]], int, dict[str, float]]:
+    """The modes each input's channels need, pooled over the inputs (see the module docstring).
+
+    Returns the pooled (frequency, damping) list, the vector fittings' pole count, and each
+    input's delay (searched with that input's own candidates unless ``delays_s`` gives it).
+    """
+    pooled: list[tuple[float, float]] = []
+    n_vf = 0
+    delays: dict[str, float] = {}
+    for name in sorted({ch.input for ch in channels}):
+        mine = [ch for ch in channels if ch.input == name]
+        found, n = _initial_modes(mine, sample_rate_hz, n_pairs)
+        n_vf += n
+        if not found:
+            continue
+        x = _log_parameters(found)
+        if delays_s is None:
+            probe = _Projection(mine, sample_rate_hz, len(found), [name], fixed_modes, None)
+            delays[name] = _delay_search(probe, x, [name])[name]
+        else:
+            delays[name] = delays_s[name]
+        problem = _Projection(
+            mine, sample_rate_hz, len(found), [name], fixed_modes, {name: delays[name]}
+        )
+        keep = _prune(problem, x, keep_ratio) if len(found) > 1 else [0]
+        for k in keep:
+            if not any(_same_mode(found[k], other) for other in pooled):
+                pooled.append(found[k])
+    return sorted(pooled), n_vf, delays
 
 
 class _Projection:
@@ -274,6 +339,27 @@ class _Projection:
     def residual(self, x: np.ndarray) -> np.ndarray:
         return self.solve(x)[0]
 
+    def mode_bases(self, input_name: str) -> np.ndarray:
+        """The modes' sampled responses (n_freq, n_modes) on ``input_name``'s channels at the
+        parameters of the last :meth:`solve`."""
+        return self._cache[input_name][0]
+
+
+SHARE_BINS = 3
+"""Measured bins nearest a mode over which its share of a channel is taken."""
+
+
+def _share(channel: ChannelData, part: np.ndarray, frequency_hz: float) -> float:
+    """How much of a channel's measured response a mode accounts for next to its frequency:
+    the largest ``|mode term| / |H|`` over the :data:`SHARE_BINS` nearest usable bins, at most 1
+    (0 without a usable bin)."""
+    whole = np.abs(np.nan_to_num(channel.response))
+    usable = np.flatnonzero((channel.weights() > 0) & (whole > 0))
+    if usable.size == 0:
+        return 0.0
+    near = usable[np.argsort(np.abs(channel.freq_hz[usable] - frequency_hz))[:SHARE_BINS]]
+    return float(min(np.max(np.abs(part[near]) / whole[near]), 1.0))
+
 
 def _delay_search(problem: _Projection, x_modes: np.ndarray, inputs: Sequence[str]) -> dict:
     """Each input's delay by a bounded scalar search (it only moves that input's channels)."""
@@ -344,11 +430,13 @@ def fit_deflection(
 ) -> DeflectionFit:
     """Fit the modes, feed-through and actuator delays of one deflection.
 
-    The modes' frequencies and damping ratios are those of the vector fitting (exact on
-    noise-free data of the sampled rig); each input's delay is then found by a bounded scalar
-    search of the weighted residual of its channels (residues and feed-through by linear least
-    squares at every trial delay), and modes that no channel needs (removing one raises no
-    channel's weighted residual by ``keep_ratio`` or more) are removed one at a time.
+    The modes' frequencies and damping ratios are those of the vector fitting of each input's
+    channels (exact on noise-free data of the sampled rig); each input's delay is found by a
+    bounded scalar search of the weighted residual of its channels (residues and feed-through by
+    linear least squares at every trial delay), and modes that no channel needs (removing one
+    raises no channel's weighted residual by ``keep_ratio`` or more) are removed one at a time,
+    first among each input's candidates on its channels, then among the pooled survivors on all
+    channels.  With ``initial`` given, those modes are used as they are (no search, no pruning).
 
     Parameters
     ----------
@@ -378,9 +466,13 @@ def fit_deflection(
     n_vf = 0
     prune = initial is None
     if initial is None:
-        initial, n_vf = _initial_modes(channels, sample_rate_hz, n_pairs)
+        initial, n_vf, found_delays = _input_modes(
+            channels, sample_rate_hz, n_pairs, fixed_modes, delays_s, keep_ratio
+        )
+        if delays_s is None and set(found_delays) == set(inputs):
+            delays_s = found_delays
     m = len(initial)
-    x_modes = np.array([math.log(f) for f, _ in initial] + [math.log(z) for _, z in initial])
+    x_modes = _log_parameters(initial)
     if delays_s is None:
         probe = _Projection(channels, sample_rate_hz, m, inputs, fixed_modes, None)
         delays_s = _delay_search(probe, x_modes, inputs)
@@ -396,10 +488,13 @@ def fit_deflection(
     rms: dict[tuple[str, str], float] = {}
     start = 0
     for ch, (r, r_sigma, d) in zip(channels, coefs, strict=True):
+        phi = problem.mode_bases(ch.input)
         for k in range(m):
             if np.isfinite(r[k]):
-                modes[k].residues[(ch.output, ch.input)] = float(r[k])
-                modes[k].residue_sigma[(ch.output, ch.input)] = float(r_sigma[k])
+                key = (ch.output, ch.input)
+                modes[k].residues[key] = float(r[k])
+                modes[k].residue_sigma[key] = float(r_sigma[k])
+                modes[k].residue_share[key] = _share(ch, r[k] * phi[:, k], float(f[k]))
         if d is not None:
             feedthrough[(ch.output, ch.input)] = d
         n = 2 * ch.freq_hz.size

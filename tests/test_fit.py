@@ -203,3 +203,76 @@ def test_vector_fitting_recovers_the_sampled_rig_poles():
     for truth in (36.7, 146.0, 210.0, 290.0, 345.0, 750.0):
         assert np.min(np.abs(found / truth - 1)) < 1e-4, truth
     assert fit.rms_error < 1e-6
+
+
+def _measured_like(model, deflections_deg, seed: int | None, fs: float = 2000.0):
+    """Sampled responses of ``model`` in the shape of the main job's identification bags (F
+    15-150 Hz, the other inputs 10-200 Hz, at 1 Hz), each bin with the complex Gaussian error of
+    an H1 estimate at coherence 0.99 over 4 averages (relative standard deviation
+    ``sqrt((1 - g2) / (2 n g2))``, 3.6 %); exact with ``seed=None``."""
+    from flexhinge_fit.measurements import Measurements
+    from flexhinge_fit.modal_fit import ChannelData
+    from flexhinge_tuning.verification.simulate import sampled_response
+
+    g2, n_avg = 0.99, 4
+    sigma_rel = math.sqrt((1 - g2) / (2 * n_avg * g2)) if seed is not None else 0.0
+    rng = np.random.default_rng(seed)
+    outputs = ("theta", "z1", "z2", "V1b", "V2b")
+    seen = {"M": ("theta",), "F": ("z1", "z2", "V1b", "V2b"), "V1a": ("V1b",), "V2a": ("V2b",)}
+    channels = {}
+    for deg in deflections_deg:
+        channels[deg] = []
+        for name, outs in seen.items():
+            f = np.arange(15.0, 151.0) if name == "F" else np.arange(10.0, 201.0)
+            response = sampled_response(model, deg, name, f, fs)
+            for out in outs:
+                noise = rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size)
+                h = response[outputs.index(out)] * (1 + sigma_rel / math.sqrt(2) * noise)
+                channels[deg].append(ChannelData(name, out, f, h, np.full(f.size, g2), n_avg))
+    return Measurements(fs, channels, {}, [])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_modes_only_one_input_excites_are_fitted(seed):
+    """The holder's M -> theta modes of the ``rig`` calibration (17, 29 and 46 Hz, 1 %) reach no
+    other channel.  Fitted together with the F and piezo channels they are found at every
+    deflection and M -> theta is reproduced (a joint vector fitting of all channels gave its
+    poles to the other inputs and missed them: 6.3-8.0 dB off on these data).  The parasitic
+    mode, which passes the 29 Hz mode between 0 and 8.5 deg, keeps its frequency and peak."""
+    from flexhinge_fit import fit_calibration
+    from flexhinge_fit.prediction import plant_figures
+    from flexhinge_plant.plant_model import load_model
+
+    rig = load_model("rig")
+    measured = _measured_like(rig, (0.0, 8.5), seed)
+    result = fit_calibration(measured, prior="rig", name="measured_like")
+    fitted = result.model()
+    f = np.geomspace(12.0, 190.0, 300)
+    for deg in (0.0, 8.5):
+        found = [m.frequency_hz for m in result.fits[deg].modes]
+        for truth_hz in (17.0, 29.0, 46.0):
+            assert min(abs(x / truth_hz - 1) for x in found) < 0.005, (deg, truth_hz, found)
+        got, truth = fitted.frequency_response(deg, f), rig.frequency_response(deg, f)
+        theta_error_db = 20 * np.log10(np.abs(got[0, 0] / truth[0, 0]))
+        assert np.max(np.abs(theta_error_db)) < 1.5, (deg, np.max(np.abs(theta_error_db)))
+        fit_point, truth_point = plant_figures(fitted, deg), plant_figures(rig, deg)
+        assert fit_point.omega_par_hz == pytest.approx(truth_point.omega_par_hz, rel=0.01)
+        assert abs(fit_point.peak_f_z1_db - truth_point.peak_f_z1_db) < 0.5
+
+
+def test_modes_are_matched_by_how_much_of_each_channel_they_explain():
+    """On exact responses of the ``rig`` calibration the hinge mode (153 Hz at 0 deg, 141 Hz at
+    8.5 deg) is one mode, not the 153 Hz one and the leaf mode (204 Hz at 8.5 deg): both explain
+    all of the piezo pairs' response, but the 204 Hz one only a third of it, and the ``F -> z2``
+    residue of a fitting artefact no longer sets that channel's scale (it did: V1a -> V1b 13.7 dB
+    off at 140 Hz)."""
+    from flexhinge_fit import fit_calibration
+    from flexhinge_plant.plant_model import load_model
+
+    rig = load_model("rig")
+    result = fit_calibration(_measured_like(rig, (0.0, 8.5), None), prior="rig", name="exact")
+    assert [round(m.frequency_hz) for m in result.fits[8.5].modes][-1] == 141
+    f = np.geomspace(12.0, 190.0, 300)
+    got, truth = result.model().frequency_response(8.5, f), rig.frequency_response(8.5, f)
+    error_db = 20 * np.log10(np.abs(got[3, 2] / truth[3, 2]))
+    assert np.max(np.abs(error_db)) < 2.0

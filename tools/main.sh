@@ -11,4 +11,4 @@ out="${1:-out}"
 flexhinge-model-summary --out "$out"
 flexhinge-experiment --out "$out"
 exec flexhinge-fit "$out/bags/open_loop_F" "$out/bags/open_loop_V1a" "$out/bags/open_loop_V2a" \
-  --hold-out 2.8,5.7 --hold-out 0,5.7 --report "$out"
+  "$out/bags/open_loop_M" --hold-out 2.8,5.7 --hold-out 0,5.7 --report "$out"
