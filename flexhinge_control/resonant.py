@@ -87,11 +87,13 @@ gain, which RFC (double zero at ``s = 0``) does not have.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import control
 from dataclasses import dataclass
 
-import control
 import numpy as np
-import scipy.signal
 
 __all__ = [
     "DISCRETISATION_METHODS",
@@ -481,6 +483,8 @@ def continuous_tf(
     control.TransferFunction
         ``C_signed(s)`` (or ``C(s)`` with ``signed=False``); zero for ``off``.
     """
+    import control  # lazily: the damper nodes never need it (0.7 s of their start-up)
+
     num, den = continuous_coefficients(
         law, gain, zeta_c, omega_c_hz, signed=signed, omega_lp_hz=omega_lp_hz
     )
@@ -516,6 +520,8 @@ def continuous_ss(
         ``x1 = wc^2 y / den`` and ``x2 = s x1 / wc``; empty (static zero) for
         ``off``.
     """
+    import control  # lazily, as in continuous_tf
+
     check_law(law)
     if law == "off":
         return control.ss([], [], [], [[0.0]])
@@ -590,6 +596,8 @@ class SecondOrderSection:
 
     def to_control(self) -> control.TransferFunction:
         """Return the section as a discrete python-control transfer function."""
+        import control  # lazily, as in continuous_tf
+
         return control.tf(list(self.b), list(self.a), self.dt)
 
 
@@ -643,6 +651,8 @@ class SectionCascade:
 
     def to_control(self) -> control.TransferFunction:
         """Return the cascade as a discrete python-control transfer function."""
+        import control  # lazily, as in continuous_tf
+
         out = control.tf([1.0], [1.0], self.dt)
         for sec in self.sections:
             out = out * sec.to_control()
@@ -744,6 +754,8 @@ def discretise(
         k = wc / math.tan(wc * dt / 2.0) if method == "tustin_prewarp" else 2.0 / dt
         bz, az = _bilinear(num, den, k)
     elif method == "zoh":
+        import scipy.signal  # lazily: 0.9 s of a damper's start-up, for a method it seldom runs
+
         bz2, az, _ = scipy.signal.cont2discrete((np.trim_zeros(num, "f"), den), dt, method="zoh")
         bz = np.ravel(bz2)
         bz = np.concatenate([np.zeros(3 - bz.size), bz])

@@ -39,7 +39,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.signal
 
 __all__ = [
     "Action",
@@ -246,6 +245,8 @@ def band_coherence(
     y = np.asarray(y_periods, dtype=float).reshape(u.size, -1)
     if u.size < 2 * period_samples:
         raise ValueError(f"coherence needs >= 2 periods of {period_samples} samples, got {u.size}")
+    import scipy.signal  # lazily: 0.9 s of the recorder's and ident node's start-up
+
     f, coh = scipy.signal.coherence(
         u[None, :],
         y.T,

@@ -50,6 +50,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import scipy.signal  # noqa: F401  (loaded now, not by the first coherence judged mid-run)
 from diagnostic_msgs.msg import DiagnosticArray
 from flexhinge_msgs.msg import Excitation, SensorSample
 from rclpy.clock import Clock, ClockType

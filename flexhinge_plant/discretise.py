@@ -1,22 +1,28 @@
 """Exact zero-order-hold discretisation and the fused plant step matrix.
 
 For piecewise-constant inputs the ZOH discretisation is exact at the sample instants:
-``expm([[A, B], [0, 0]] T) = [[Ad, Bd], [0, I]]``, computed by ``scipy.signal.cont2discrete``
-(``method="zoh"``; :func:`zoh_state_space` by ``control.sample_system``).  No hand-written
-copy is kept: the sampled rig discretises the model at every 0.05 deg grid angle it visits,
-and scipy's routine costs no more than the bare ``expm`` of the augmented matrix (measured on
-the 28-state "rig" model at 2 kHz, median of 7 x 200 calls: 11.9 ms against 11.1 ms for a
-hand-written ``expm``, i.e. +7 %, within the noise of a loaded machine), and returns the
-same matrices bit for bit.  The fused step matrix
-``S = [[Ad, Bd], [C, D]]`` makes a plant step one matrix product: ``[x_next; y] = S @ [x; u]``,
-where ``y = C x + D u`` is the output at the current sample (with the input applied at it).
+``expm([[A, B], [0, 0]] T) = [[Ad, Bd], [0, I]]``, computed by ``scipy.linalg.expm`` of that
+augmented matrix (:func:`zoh_state_space` by ``control.sample_system``).  That is
+``scipy.signal.cont2discrete(..., method="zoh")`` line for line, with the same matrices bit for
+bit (``tests/test_plant_discretise.py`` checks it against scipy's).  It is called directly
+because importing ``scipy.signal`` and python-control (the latter now imported only where a
+``control.StateSpace`` is asked for) doubled the start-up of every plant process:
+``python benchmarks/node_start.py`` measured 1.06 s against 2.22 s to import the plant node's
+module.  The sampled rig discretises the model at every 0.05 deg grid angle it visits.  The
+fused step matrix ``S = [[Ad, Bd], [C, D]]`` makes a plant step one matrix product: ``[x_next;
+y] = S @ [x; u]``, where ``y = C x + D u`` is the output at the current sample (with the input
+applied at it).
 """
 
 from __future__ import annotations
 
-import control
+from typing import TYPE_CHECKING
+
 import numpy as np
-import scipy.signal
+import scipy.linalg
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = ["fused_step_matrix", "zoh", "zoh_fused", "zoh_state_space"]
 
@@ -51,10 +57,9 @@ def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     if a.shape != (n, n) or b.ndim != 2 or b.shape[0] != n:
         raise ValueError(f"shapes A {a.shape} and B {b.shape} do not match")
     m = b.shape[1]
-    ad, bd, *_ = scipy.signal.cont2discrete(
-        (a, b, np.zeros((1, n)), np.zeros((1, m))), dt, method="zoh"
-    )
-    return np.ascontiguousarray(ad), np.ascontiguousarray(bd)
+    augmented = np.vstack((np.hstack((a, b)), np.zeros((m, n + m))))
+    ms = scipy.linalg.expm(dt * augmented)[:n, :]
+    return np.ascontiguousarray(ms[:, :n]), np.ascontiguousarray(ms[:, n:])
 
 
 def fused_step_matrix(ad: np.ndarray, bd: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -134,4 +139,6 @@ def zoh_state_space(sys: control.StateSpace, dt: float) -> control.StateSpace:
     control.StateSpace
         Discrete-time system with ``sys.dt == dt``.
     """
+    import control
+
     return control.sample_system(sys, dt, method="zoh", name=f"{sys.name}_zoh")

@@ -21,9 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 
 from flexhinge_plant.actuators import channel_frequency_response, channel_state_space
@@ -35,6 +34,9 @@ from flexhinge_plant.calibration import (
     load_calibration,
 )
 from flexhinge_plant.interpolation import DeflectionTable, SupportComplianceTable
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = ["DeflectionModel", "ModalParameters", "named_state_space"]
 
@@ -333,6 +335,8 @@ def named_state_space(model: Any, deflection_deg: float) -> control.StateSpace:
         Inputs ``M, F, V1a, V2a``, outputs ``theta, z1, z2, V1b, V2b``, named
         ``<model>_<deg>deg``.
     """
+    import control  # not at module level: it would add 0.7 s to every plant process's start
+
     a, b, c, d = model.matrices(deflection_deg)
     return control.ss(
         a,

@@ -8,14 +8,16 @@ sampled rig (:mod:`flexhinge_plant.sampled_rig`) and the tools only use this int
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
-import control
 import numpy as np
 
 from flexhinge_plant.calibration import ModelFileError, available_calibrations
 from flexhinge_plant.modal_model import DeflectionModel
 from flexhinge_plant.user_matrices import load_user_matrices
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = ["PlantModel", "load_model"]
 

@@ -28,15 +28,17 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 import scipy.io
 
 from flexhinge_plant.calibration import INPUT_NAMES, OUTPUT_NAMES, ModelFileError
 from flexhinge_plant.interpolation import DeflectionTable
 from flexhinge_plant.modal_model import named_state_space
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = ["UserMatrixModel", "export_matrices", "load_user_matrices", "save_user_matrices"]
 

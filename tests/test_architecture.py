@@ -68,3 +68,27 @@ def test_the_check_sees_a_wrong_import(tmp_path):
     module = tmp_path / "m.py"
     module.write_text("def f():\n    from flexhinge_bringup.bringup import main\n")
     assert _project_imports(module) == [(2, "flexhinge_bringup")]
+
+
+#: what a node process leaves out of its start-up (``benchmarks/node_start.py``: it halves the
+#: plant's and the recorder's), with the few modules that still need it at run time
+NOT_AT_START = {
+    "flexhinge_plant.plant_node": ("control", "scipy.signal", "matplotlib"),
+    "flexhinge_ident.recorder_node": ("control", "scipy.signal", "matplotlib"),
+    "flexhinge_control.damper_node": ("control", "matplotlib"),
+}
+
+
+@pytest.mark.parametrize("module", list(NOT_AT_START))
+def test_a_node_process_starts_without_the_offline_libraries(module):
+    import subprocess
+    import sys
+
+    code = (
+        f"import sys, {module}; "
+        f"print(' '.join(m for m in {NOT_AT_START[module]!r} if m in sys.modules))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True
+    )
+    assert done.stdout.split() == [], f"{module} imports {done.stdout.strip()} at start"

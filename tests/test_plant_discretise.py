@@ -33,8 +33,8 @@ def test_zoh_matches_scipy(plant: DeflectionModel) -> None:
     a, b, c, d = plant.matrices(3.3)
     ad, bd = zoh(a, b, DT)
     ad_s, bd_s, *_ = cont2discrete((a, b, c, d), DT, method="zoh")
-    np.testing.assert_allclose(ad, ad_s, rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose(bd, bd_s, rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(ad, ad_s)  # scipy's own algorithm: the same bits
+    np.testing.assert_array_equal(bd, bd_s)
     s = zoh_fused(a, b, c, d, DT)
     np.testing.assert_array_equal(s, fused_step_matrix(ad, bd, c, d))
     assert s.shape == (a.shape[0] + 5, a.shape[0] + 4)
