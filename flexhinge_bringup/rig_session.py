@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from flexhinge_bringup.bringup import NODES, default_params_file, make_nodes
-from flexhinge_runtime.node_runtime import make_executor, spin_until_shutdown
+from flexhinge_runtime.node_runtime import StopEvent, make_executor, spin_until_shutdown
 
 __all__ = ["RigSession"]
 
@@ -68,7 +68,9 @@ class RigSession:
         self.executor = make_executor("events", self.context)
         for node in self.nodes.values():
             self.executor.add_node(node)
-        self._stop = threading.Event()
+        # setting it also ends the spin period in progress: a lockstep graph never idles, and a
+        # plain Event was seen only when the spin's 10 s join timeout had run out
+        self._stop = StopEvent()
         self._thread: threading.Thread | None = None
         self._reset_client = None
 
@@ -107,10 +109,18 @@ class RigSession:
                     raise
 
     def stop_background(self) -> None:
-        """Stop a background spin (between two callbacks) and wait for it."""
+        """Stop a background spin (between two callbacks) and wait for it.
+
+        Raises
+        ------
+        RuntimeError
+            If the spin thread has not ended 10 s later (the graph is then left as it is).
+        """
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=10)
+            if self._thread.is_alive():
+                raise RuntimeError("the rig graph's background spin did not stop within 10 s")
             self._thread = None
 
     def call_in_loop(self, fn: Callable[[], Any], timeout_s: float = 30.0) -> Any:

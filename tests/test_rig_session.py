@@ -39,3 +39,16 @@ def test_a_request_fired_before_create_timer_returns_runs_once_and_the_spin_goes
         assert calls == [0, 1, 2]  # each request ran exactly once
         assert spin.is_alive()  # and the background spin survived them
         assert rig.call_in_loop(lambda: rig.node("damper_a").get_parameter("law").value) == "off"
+
+
+def test_the_background_spin_of_a_running_lockstep_graph_stops_when_asked():
+    """A lockstep graph never idles; stopping its background spin ends the spin period in
+    progress (it used to wait out the 10 s join timeout and return with the spin still on)."""
+    with RigSession(["-p", "plant:max_steps:=0"], program="rig_session_test") as rig:
+        for _ in range(2):  # and it can be started again
+            spin = rig.spin_in_background()
+            steps = rig.call_in_loop(lambda: rig.plant.step)
+            rig.call_in_loop(lambda: None)  # a round trip: the loop runs meanwhile
+            assert rig.call_in_loop(lambda: rig.plant.step) > steps
+            rig.stop_background()
+            assert not spin.is_alive()
