@@ -349,12 +349,14 @@ SHARE_BINS = 3
 """Measured bins nearest a mode over which its share of a channel is taken."""
 
 
-def _share(channel: ChannelData, part: np.ndarray, frequency_hz: float) -> float:
+def _share(
+    channel: ChannelData, weights: np.ndarray, part: np.ndarray, frequency_hz: float
+) -> float:
     """How much of a channel's measured response a mode accounts for next to its frequency:
-    the largest ``|mode term| / |H|`` over the :data:`SHARE_BINS` nearest usable bins, at most 1
-    (0 without a usable bin)."""
+    the largest ``|mode term| / |H|`` over the :data:`SHARE_BINS` nearest usable bins (weight
+    above 0), at most 1 (0 without a usable bin)."""
     whole = np.abs(np.nan_to_num(channel.response))
-    usable = np.flatnonzero((channel.weights() > 0) & (whole > 0))
+    usable = np.flatnonzero((weights > 0) & (whole > 0))
     if usable.size == 0:
         return 0.0
     near = usable[np.argsort(np.abs(channel.freq_hz[usable] - frequency_hz))[:SHARE_BINS]]
@@ -487,20 +489,20 @@ def fit_deflection(
     feedthrough: dict[tuple[str, str], float] = {}
     rms: dict[tuple[str, str], float] = {}
     start = 0
-    for ch, (r, r_sigma, d) in zip(channels, coefs, strict=True):
+    for ch, w, (r, r_sigma, d) in zip(channels, problem.weights, coefs, strict=True):
         phi = problem.mode_bases(ch.input)
         for k in range(m):
             if np.isfinite(r[k]):
                 key = (ch.output, ch.input)
                 modes[k].residues[key] = float(r[k])
                 modes[k].residue_sigma[key] = float(r_sigma[k])
-                modes[k].residue_share[key] = _share(ch, r[k] * phi[:, k], float(f[k]))
+                modes[k].residue_share[key] = _share(ch, w, r[k] * phi[:, k], float(f[k]))
         if d is not None:
             feedthrough[(ch.output, ch.input)] = d
         n = 2 * ch.freq_hz.size
         part = res[start : start + n]
         start += n
-        used = max(int(np.count_nonzero(problem.weights[channels.index(ch)])), 1)
+        used = max(int(np.count_nonzero(w)), 1)
         rms[(ch.output, ch.input)] = float(math.sqrt(np.sum(part**2) / used))
     order = np.argsort([md.frequency_hz for md in modes])
     band = {
